@@ -1,0 +1,1 @@
+"""InstructioNet shared library: simulator, data, expert, metrics, policy, wire and telemetry."""

@@ -1,0 +1,241 @@
+"""The part catalog: every shape generated in code, with stable class ids and LDraw part numbers."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import trimesh
+
+from common.bricks.geometry import (
+    box_element,
+    box_mesh,
+    cells_inside,
+    grid_positions,
+    make_snaps,
+    prism_element,
+    prism_mesh,
+    snap_frames,
+    stud_mesh,
+    symmetry_set,
+)
+from common.bricks.rotations import rot_x
+from common.bricks.shape import PLATE_HEIGHT, STUD_PITCH, BrickShape, ConvexElement, Snap
+from common.errors import UnknownShapeError
+
+
+def _assemble(
+    name: str,
+    class_id: int,
+    part: str,
+    description: str,
+    body: Sequence[trimesh.Trimesh],
+    collision: Sequence[ConvexElement],
+    snaps: tuple[Snap, ...],
+) -> BrickShape:
+    from common.bricks.shape import Polarity  # local: keeps the module header about builders
+
+    studs = [stud_mesh(s.frame) for s in snaps if s.polarity == Polarity.STUD]
+    mesh = trimesh.util.concatenate([*body, *studs])
+    assert isinstance(mesh, trimesh.Trimesh)
+    return BrickShape(
+        name=name,
+        class_id=class_id,
+        ldraw_part=part,
+        description=description,
+        mesh=mesh,
+        collision=tuple(collision),
+        snaps=snaps,
+        symmetry=symmetry_set(collision, snaps),
+    )
+
+
+def rect(class_id: int, part: str, nx: int, nz: int, plates: int) -> BrickShape:
+    """A plain plate (plates=1) or brick (plates=3), nx studs along X by nz along Z."""
+    kind = "plate" if plates == 1 else "brick"
+    height = plates * PLATE_HEIGHT
+    half = np.array([nx * STUD_PITCH / 2, 0.0, nz * STUD_PITCH / 2])
+    lo, hi = -half - [0, height, 0], half
+    cells = grid_positions(nx, nz)
+    snaps = make_snaps(
+        snap_frames((x, 0.0, z) for x, z in cells),
+        snap_frames((x, -height, z) for x, z in cells),
+    )
+    small, large = sorted((nx, nz))
+    return _assemble(
+        f"{kind}_{small}x{large}",
+        class_id,
+        part,
+        f"{kind.capitalize()} {small} x {large}",
+        [box_mesh(lo, hi)],
+        [box_element(lo, hi)],
+        snaps,
+    )
+
+
+def wedge(
+    class_id: int,
+    name: str,
+    part: str,
+    description: str,
+    nx: int,
+    nz: int,
+    outline: list[tuple[float, float]],
+) -> BrickShape:
+    """A plate with a convex, non-rectangular outline (wings, cut corners); studs on whole cells only."""
+    cells = cells_inside(outline, nx, nz)
+    snaps = make_snaps(
+        snap_frames((x, 0.0, z) for x, z in cells),
+        snap_frames((x, -PLATE_HEIGHT, z) for x, z in cells),
+    )
+    body = prism_mesh(outline, -PLATE_HEIGHT, 0.0)
+    return _assemble(
+        name, class_id, part, description, [body], [prism_element(outline, -PLATE_HEIGHT, 0.0)], snaps
+    )
+
+
+def bracket_1x2_1x4(class_id: int) -> BrickShape:
+    """Bracket 1 x 2 - 1 x 4 (2436): a 1x2 plate with a 1x4 upright plate whose studs face sideways (+Z)."""
+    plate_lo, plate_hi = (-20.0, -8.0, -10.0), (20.0, 0.0, 10.0)
+    wall_lo, wall_hi = (-40.0, -8.0, 10.0), (40.0, 12.0, 18.0)
+    top = snap_frames((x, 0.0, 0.0) for x in (-10.0, 10.0))
+    side = snap_frames(((x, 2.0, 18.0) for x in (-30.0, -10.0, 10.0, 30.0)), rot_x(1))
+    bottom = snap_frames((x, -8.0, 0.0) for x in (-10.0, 10.0))
+    return _assemble(
+        "bracket_1x2_1x4",
+        class_id,
+        "2436",
+        "Bracket 1 x 2 - 1 x 4 (side studs)",
+        [box_mesh(plate_lo, plate_hi), box_mesh(wall_lo, wall_hi)],
+        [box_element(plate_lo, plate_hi), box_element(wall_lo, wall_hi)],
+        make_snaps(top + side, bottom),
+    )
+
+
+def plate_1x1_clip(class_id: int) -> BrickShape:
+    """Plate 1 x 1 with Clip Light (4081): the clip is geometry only (clips are unsupported snaps)."""
+    plate_lo, plate_hi = (-10.0, -8.0, -10.0), (10.0, 0.0, 10.0)
+    clip_lo, clip_hi = (-4.0, -8.0, 10.0), (4.0, -2.0, 16.0)
+    return _assemble(
+        "plate_1x1_clip",
+        class_id,
+        "4081b",
+        "Plate 1 x 1 with Clip Light",
+        [box_mesh(plate_lo, plate_hi), box_mesh(clip_lo, clip_hi)],
+        [box_element(plate_lo, plate_hi), box_element(clip_lo, clip_hi)],
+        make_snaps(snap_frames([(0.0, 0.0, 0.0)]), snap_frames([(0.0, -8.0, 0.0)])),
+    )
+
+
+def _mirror_z(outline: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    return [(x, -z) for x, z in reversed(outline)]
+
+
+_WING_3X6_RIGHT = [(-60.0, -30.0), (60.0, -30.0), (60.0, -10.0), (-20.0, 30.0), (-60.0, 30.0)]
+_WING_2X3_RIGHT = [(-30.0, -20.0), (30.0, -20.0), (30.0, 0.0), (-10.0, 20.0), (-30.0, 20.0)]
+_WING_2X4_LEFT = _mirror_z([(-40.0, -20.0), (40.0, -20.0), (40.0, 0.0), (-20.0, 20.0), (-40.0, 20.0)])
+_PLATE_3X3_CUT = [(-30.0, -30.0), (30.0, -30.0), (30.0, -10.0), (-10.0, 30.0), (-30.0, 30.0)]
+
+# Stable class ids: never renumber; append new shapes with new ids (0 means "no brick").
+_FACTORIES: tuple[Callable[[], BrickShape], ...] = (
+    lambda: rect(1, "3024", 1, 1, 1),
+    lambda: rect(2, "3023", 2, 1, 1),
+    lambda: rect(3, "3710", 4, 1, 1),
+    lambda: rect(4, "3666", 6, 1, 1),
+    lambda: rect(5, "3460", 8, 1, 1),
+    lambda: rect(6, "3022", 2, 2, 1),
+    lambda: rect(7, "3021", 3, 2, 1),
+    lambda: rect(8, "3020", 4, 2, 1),
+    lambda: rect(9, "3795", 6, 2, 1),
+    lambda: rect(10, "3034", 8, 2, 1),
+    lambda: rect(11, "3031", 4, 4, 1),
+    lambda: rect(12, "3032", 6, 4, 1),
+    lambda: rect(13, "3005", 1, 1, 3),
+    lambda: rect(14, "3004", 2, 1, 3),
+    lambda: rect(15, "3010", 4, 1, 3),
+    lambda: rect(16, "3009", 6, 1, 3),
+    lambda: rect(17, "3008", 8, 1, 3),
+    lambda: rect(18, "3003", 2, 2, 3),
+    lambda: rect(19, "3002", 3, 2, 3),
+    lambda: rect(20, "3001", 4, 2, 3),
+    lambda: rect(21, "2456", 6, 2, 3),
+    lambda: wedge(22, "wing_3x6_right", "54383", "Wing 3 x 6 Right", 6, 3, _WING_3X6_RIGHT),
+    lambda: wedge(23, "wing_2x4_left", "41770", "Wing 2 x 4 Left", 4, 2, _WING_2X4_LEFT),
+    lambda: wedge(24, "plate_3x3_cut", "2450", "Plate 3 x 3 without Corner", 3, 3, _PLATE_3X3_CUT),
+    lambda: wedge(25, "wing_2x3_right", "43722", "Wing 2 x 3 Right", 3, 2, _WING_2X3_RIGHT),
+    lambda: bracket_1x2_1x4(26),
+    lambda: plate_1x1_clip(27),
+)
+
+RC_SHAPES: tuple[str, ...] = (
+    "wing_3x6_right",
+    "wing_2x4_left",
+    "plate_3x3_cut",
+    "wing_2x3_right",
+    "bracket_1x2_1x4",
+    "plate_1x1_clip",
+)
+"""The six parts of LTRON's random-construction (RC-k) datasets, in LTRON's order."""
+
+# LDraw retired plain 4081 in favour of 4081b (the variant LTRON uses); accept the old names on import.
+_ALIASES = {"4081": "4081b", "4081a": "4081b"}
+
+
+class Catalog:
+    """Lookup tables over the generated shapes; build once with `catalog()`."""
+
+    def __init__(self, shapes: Sequence[BrickShape]) -> None:
+        self.shapes = tuple(sorted(shapes, key=lambda s: s.class_id))
+        self.by_name = {s.name: s for s in self.shapes}
+        self.by_id = {s.class_id: s for s in self.shapes}
+        self.by_ldraw = {s.ldraw_part: s for s in self.shapes}
+        if len(self.by_name) != len(self.shapes) or len(self.by_id) != len(self.shapes):
+            raise ValueError("catalog shapes must have unique names and class ids")
+
+    @property
+    def max_class_id(self) -> int:
+        """Largest class id (the insert action's shape range is 0..max_class_id)."""
+        return self.shapes[-1].class_id
+
+
+@functools.cache
+def catalog() -> Catalog:
+    """The catalog, generated on first use (tens of milliseconds) and shared afterwards."""
+    return Catalog([make() for make in _FACTORIES])
+
+
+def all_shapes() -> tuple[BrickShape, ...]:
+    """Every shape, in class-id order."""
+    return catalog().shapes
+
+
+def shape_by_name(name: str) -> BrickShape:
+    """Shape by catalog name (e.g. "brick_2x4"); UnknownShapeError if absent."""
+    try:
+        return catalog().by_name[name]
+    except KeyError:
+        raise UnknownShapeError(
+            f"unknown shape name {name!r}; known: {', '.join(catalog().by_name)}"
+        ) from None
+
+
+def shape_by_id(class_id: int) -> BrickShape:
+    """Shape by stable class id (1-based); UnknownShapeError if absent."""
+    try:
+        return catalog().by_id[int(class_id)]
+    except KeyError:
+        raise UnknownShapeError(
+            f"unknown shape class id {class_id} (valid: 1..{catalog().max_class_id})"
+        ) from None
+
+
+def shape_by_ldraw(part: str) -> BrickShape:
+    """Shape by LDraw part number, with or without ".dat", any case; aliases such as 4081b accepted."""
+    key = part.strip().lower().replace("\\", "/").rsplit("/", 1)[-1]
+    key = key.removesuffix(".dat")
+    key = _ALIASES.get(key, key)
+    try:
+        return catalog().by_ldraw[key]
+    except KeyError:
+        raise UnknownShapeError(f"unknown LDraw part {part!r}: not in the InstructioNet catalog") from None

@@ -1,0 +1,117 @@
+"""RC-k random construction: k bricks attached one by one through free compatible snaps, LTRON-style."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.bricks.catalog import RC_SHAPES, shape_by_name
+from common.bricks.colors import RC_COLORS
+from common.bricks.shape import BrickShape, Polarity
+from common.errors import InstructioNetError
+from common.scene.edits import mating_poses
+from common.scene.scene import Scene, world_bounds
+
+
+class GenerationError(InstructioNetError, RuntimeError):
+    """A generator could not build a valid scene within its attempt budget."""
+
+
+@dataclass(frozen=True)
+class RCConfig:
+    """Parameters of one RC-k dataset.
+
+    Attributes:
+        bricks: exactly this many bricks per scene (RC-k).
+        shapes: catalog names to draw from (default: LTRON's six RC parts).
+        colors: LDraw colour codes to draw from (default: LTRON's six RC colours).
+        tries_per_shape: random (new snap, scene snap) pairs tried before the shape is resampled.
+        place_on_top: reject placements whose centre is lower than the brick they attach to.
+        max_attempts: shape draws per brick before GenerationError.
+    """
+
+    bricks: int
+    shapes: tuple[str, ...] = RC_SHAPES
+    colors: tuple[int, ...] = RC_COLORS
+    tries_per_shape: int = 20
+    place_on_top: bool = True
+    max_attempts: int = 200
+
+    def __post_init__(self) -> None:
+        if self.bricks < 1:
+            raise ValueError(f"bricks must be >= 1, got {self.bricks}")
+        if not self.shapes or not self.colors:
+            raise ValueError("shapes and colors must be non-empty")
+        for name in self.shapes:
+            shape_by_name(name)
+
+
+def _free_snaps(scene: Scene, polarity: int) -> list[tuple[int, int]]:
+    out = []
+    for inst in scene.instances():
+        connected = scene.connections.edges_of(inst.id)
+        for snap in np.flatnonzero(inst.shape.snap_polarities == polarity).tolist():
+            if snap not in connected:
+                out.append((inst.id, snap))
+    return out
+
+
+def _try_attach(
+    scene: Scene, shape: BrickShape, cfg: RCConfig, rng: np.random.Generator
+) -> np.ndarray | None:
+    """A random valid pose attaching shape to the scene, or None after cfg.tries_per_shape pairs."""
+    pairs: list[tuple[list[tuple[int, int]], np.ndarray]] = []
+    for polarity in (Polarity.STUD, Polarity.ANTI_STUD):
+        scene_snaps = _free_snaps(scene, -polarity)
+        new_snaps = np.flatnonzero(shape.snap_polarities == polarity)
+        if scene_snaps and len(new_snaps):
+            pairs.append((scene_snaps, new_snaps))
+    total = sum(len(s) * len(n) for s, n in pairs)
+    if total == 0:
+        return None
+    for _ in range(cfg.tries_per_shape):
+        pick = int(rng.integers(total))
+        for scene_snaps, new_snaps in pairs:
+            block = len(scene_snaps) * len(new_snaps)
+            if pick < block:
+                break
+            pick -= block
+        target_id, target_snap = scene_snaps[pick // len(new_snaps)]
+        new_snap = int(new_snaps[pick % len(new_snaps)])
+        target = scene[target_id]
+        frame = target.pose @ target.shape.snaps[target_snap].frame
+        survivors = []
+        for pose in mating_poses(shape, new_snap, frame, np.eye(4)):
+            if cfg.place_on_top and world_bounds(shape, pose).mean(axis=0)[1] < target.bounds.mean(axis=0)[1]:
+                continue
+            # Insertion must be possible along the mating snap: the destination sweep is free.
+            if scene.collision.slide_hit(shape, pose, new_snap) is None:
+                survivors.append(pose)
+        if survivors:
+            return survivors[int(rng.integers(len(survivors)))]
+    return None
+
+
+def sample_rc_scene(cfg: RCConfig, rng: np.random.Generator) -> Scene:
+    """One RC-k scene: the first brick upright at the origin, each later one attached to a free snap.
+
+    Every scene has exactly cfg.bricks bricks, no interpenetration, and one connected component;
+    each brick could be inserted along its mating snap when it was placed, so removing bricks in
+    reverse order always satisfies the motion rule.
+    """
+    scene = Scene()
+    shapes = [shape_by_name(n) for n in cfg.shapes]
+    scene.add(shapes[int(rng.integers(len(shapes)))], int(rng.choice(cfg.colors)), np.eye(4))
+    while len(scene) < cfg.bricks:
+        for _ in range(cfg.max_attempts):
+            shape = shapes[int(rng.integers(len(shapes)))]
+            pose = _try_attach(scene, shape, cfg, rng)
+            if pose is not None:
+                scene.add(shape, int(rng.choice(cfg.colors)), pose, check_collision=False)
+                break
+        else:
+            raise GenerationError(
+                f"could not attach brick {len(scene) + 1} after {cfg.max_attempts} shape draws"
+            )
+    return scene

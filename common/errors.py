@@ -1,0 +1,36 @@
+"""Project exception types; every user-facing failure raises one of these with a clear message."""
+
+from __future__ import annotations
+
+
+class InstructioNetError(Exception):
+    """Base class of all errors raised by this project."""
+
+
+class UnknownShapeError(InstructioNetError, KeyError):
+    """A shape name, class id or LDraw part number that the catalog does not hold."""
+
+    def __str__(self) -> str:  # KeyError would otherwise quote the message
+        return str(self.args[0]) if self.args else "unknown shape"
+
+
+class UnknownColorError(InstructioNetError, KeyError):
+    """An LDraw colour code that the colour table does not hold."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else "unknown colour"
+
+
+class LDrawError(InstructioNetError, ValueError):
+    """A malformed or unsupported LDraw file; names the file, line number and problem."""
+
+    def __init__(self, source: str, line: int | None, problem: str) -> None:
+        self.source = source
+        self.line = line
+        self.problem = problem
+        where = f"{source}:{line}" if line is not None else source
+        super().__init__(f"{where}: {problem}")
+
+
+class DatasetError(InstructioNetError, ValueError):
+    """A missing, corrupt or inconsistent dataset file."""

@@ -1,0 +1,1 @@
+"""InstructioNet services: actor, replay, learner and evaluator main loops."""
