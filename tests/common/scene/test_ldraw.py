@@ -348,10 +348,10 @@ def test_write_scene_rejects_other_suffixes(tmp_path) -> None:
 
 
 def test_scene_from_text_keeps_file_order_and_accepts_aliases_and_overlaps() -> None:
-    text = f"0 t\n1 1 0 0 0 {IDENTITY} 4081B.DAT\n1 4 0 0 0 {IDENTITY} 3001.dat\n1 4 0 0 0 {IDENTITY} 3001\n"
+    text = f"0 t\n1 1 0 0 0 {IDENTITY} 4081.DAT\n1 4 0 0 0 {IDENTITY} 3001.dat\n1 4 0 0 0 {IDENTITY} 3001\n"
     scene = scene_from_text(text, "overlap.ldr")  # two bricks in the same place: not checked
     assert [(i.id, i.shape.ldraw_part, i.color) for i in scene.instances()] == [
-        (1, "4081", 1),
+        (1, "4081b", 1),
         (2, "3001", 4),
         (3, "3001", 4),
     ]
