@@ -70,13 +70,13 @@ format: setup
 typecheck: setup
 	"$(BIN)/mypy"
 
-# Runs every bench/NAME.py (not __init__.py, not _helpers.py) with --quick; all run, failures reported at the end.
+# Runs every bench/NAME.py (not __init__.py, _helpers.py, or the shared common.py / scenes.py) with --quick; all run, failures reported at the end.
 bench: setup
 	@failed=""; found=0; \
 	for f in bench/*.py; do \
 		[ -e "$$f" ] || continue; \
 		name="$$(basename "$$f" .py)"; \
-		case "$$name" in __init__|_*) continue ;; esac; \
+		case "$$name" in __init__|_*|common|scenes) continue ;; esac; \
 		found=1; \
 		echo "== python -m bench.$$name --quick"; \
 		"$(BIN)/python" -m "bench.$$name" --quick || failed="$$failed $$name"; \

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -88,14 +89,22 @@ class ConvexElement:
         return ConvexElement(np.asarray(hull.vertices, dtype=np.float64))
 
     def fcl_geometry(self) -> fcl.CollisionGeometry:
-        """A python-fcl geometry, centred on the local origin (see fcl_offset)."""
+        """A new python-fcl geometry, centred on the local origin (see fcl_offset).
+
+        New on every call, because scenes tell owners apart by geometry identity; the convex hull
+        itself is computed once per element.
+        """
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         if self.is_axis_box():
             return fcl.Box(*(hi - lo))
+        vertices, count, faces = self._hull
+        return fcl.Convex(vertices, count, faces)
+
+    @functools.cached_property
+    def _hull(self) -> tuple[np.ndarray, int, np.ndarray]:
         hull = trimesh.convex.convex_hull(self.vertices)
-        faces = np.hstack([np.full((len(hull.faces), 1), 3), hull.faces]).ravel()
-        centre = (lo + hi) / 2.0
-        return fcl.Convex(np.asarray(hull.vertices) - centre, len(hull.faces), faces.astype(np.int32))
+        faces = np.hstack([np.full((len(hull.faces), 1), 3), hull.faces]).ravel().astype(np.int32)
+        return np.asarray(hull.vertices) - self.fcl_offset, len(hull.faces), faces
 
     @property
     def fcl_offset(self) -> np.ndarray:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.bricks.catalog import RC_SHAPES, shape_by_name
-from common.bricks.colors import RC_COLORS
+from common.bricks.colors import RC_COLORS, color
 from common.bricks.shape import BrickShape, Polarity
 from common.errors import InstructioNetError
 from common.scene.edits import mating_poses
@@ -39,12 +39,18 @@ class RCConfig:
     max_attempts: int = 200
 
     def __post_init__(self) -> None:
-        if self.bricks < 1:
-            raise ValueError(f"bricks must be >= 1, got {self.bricks}")
+        for name in ("bricks", "tries_per_shape", "max_attempts"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not self.shapes or not self.colors:
             raise ValueError("shapes and colors must be non-empty")
-        for name in self.shapes:
-            shape_by_name(name)
+        try:
+            for name in self.shapes:
+                shape_by_name(name)
+            for code in self.colors:
+                color(code)
+        except InstructioNetError as exc:
+            raise ValueError(f"invalid RCConfig: {exc}") from exc
 
 
 def _free_snaps(scene: Scene, polarity: int) -> list[tuple[int, int]]:

@@ -1,0 +1,105 @@
+"""The `instructionet` command: argparse subcommands, each group in its own module."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from importlib import metadata
+
+from common.errors import InstructioNetError
+
+COMMAND_GROUPS: tuple[str, ...] = (
+    "common.cli",
+    "common.data.cli",
+)
+"""Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """The core group: `catalog`."""
+    p = subparsers.add_parser("catalog", help="list every brick shape in the catalog")
+    p.set_defaults(func=_catalog)
+
+
+def _catalog(args: argparse.Namespace) -> int:
+    from common.bricks.catalog import all_shapes
+    from common.bricks.shape import Polarity
+
+    header = ("id", "name", "ldraw", "description", "studs", "anti", "sym")
+    rows = []
+    for s in all_shapes():
+        studs = int((s.snap_polarities == Polarity.STUD).sum())
+        anti = int((s.snap_polarities == Polarity.ANTI_STUD).sum())
+        rows.append(
+            (
+                str(s.class_id),
+                s.name,
+                s.ldraw_part,
+                s.description,
+                str(studs),
+                str(anti),
+                str(len(s.symmetry)),
+            )
+        )
+    widths = [max(len(r[i]) for r in (header, *rows)) for i in range(len(header))]
+    numeric = {0, 4, 5, 6}
+    for row in (header, *rows):
+        cells = [
+            c.rjust(w) if i in numeric else c.ljust(w)
+            for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        ]
+        print("  ".join(cells).rstrip())
+    print(f"{len(rows)} shapes; studs/anti = stud and anti-stud snaps, sym = size of the symmetry set")
+    return 0
+
+
+def _version() -> str:
+    try:
+        return metadata.version("instructionet")
+    except metadata.PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser, with every group in COMMAND_GROUPS registered."""
+    parser = argparse.ArgumentParser(
+        prog="instructionet",
+        description="InstructioNet: LEGO Break-and-Make simulator, datasets, expert and training services.",
+    )
+    parser.add_argument("--version", action="version", version=f"instructionet {_version()}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module in COMMAND_GROUPS:
+        importlib.import_module(module).add_commands(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2 for usage and InstructioNet errors).
+
+    Args:
+        argv: arguments without the program name; None reads sys.argv.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version and usage errors: return the status instead of exiting
+        return exc.code if isinstance(exc.code, int) else 2
+    func = getattr(args, "func", None)
+    if func is None:
+        # A group without its subcommand (e.g. `instructionet data`) prints that group's help.
+        getattr(args, "group_parser", parser).print_help(sys.stderr)
+        return 2
+    try:
+        return int(func(args))
+    except (InstructioNetError, OSError) as exc:
+        # Expected failures (bad input, missing files) are messages, not tracebacks.
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,142 @@
+"""The `data` (make, info, export) and `demo` commands of `instructionet`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from common.data.dataset import Dataset
+
+DEMO_SPLITS = {"train": 64, "test": 16}
+DEMO_EXPORTS = 4
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Register `data make|info|export` and `demo`."""
+    data = subparsers.add_parser("data", help="generate, inspect and export datasets")
+    data.set_defaults(group_parser=data)
+    sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
+
+    make = sub.add_parser("make", help="generate a dataset (shards + JSON)")
+    make.add_argument("name", help="dataset name, e.g. rc-2, rc-4, rc-8")
+    make.add_argument("--train", type=int, default=0, metavar="N", help="train scenes")
+    make.add_argument("--test", type=int, default=0, metavar="N", help="test scenes")
+    make.add_argument("--val", type=int, default=0, metavar="N", help="validation scenes")
+    make.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    make.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    make.add_argument("--shard-size", type=int, default=1000, metavar="K", help="scenes per shard")
+    make.add_argument("--workers", type=int, default=1, metavar="W", help="generator processes")
+    make.add_argument("--no-progress", action="store_true", help="no progress bar")
+    make.set_defaults(func=_make)
+
+    info = sub.add_parser("info", help="print a dataset's summary as JSON")
+    info.add_argument("dataset", type=Path, help="dataset JSON, or a directory holding one")
+    info.add_argument("--verify", action="store_true", help="also check every shard's sha256")
+    info.set_defaults(func=_info)
+
+    export = sub.add_parser("export", help="write scenes as individual LDraw files")
+    export.add_argument("dataset", type=Path, help="dataset JSON, or a directory holding one")
+    export.add_argument("--split", default="test", help="split to read (default test)")
+    export.add_argument("--start", type=int, default=0, help="first scene index (default 0)")
+    export.add_argument("--count", type=int, default=4, help="number of scenes (default 4)")
+    export.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    export.add_argument("--format", choices=("mpd", "ldr"), default="mpd", help="file kind (default mpd)")
+    export.set_defaults(func=_export)
+
+    demo = subparsers.add_parser("demo", help="small RC-4 dataset + LDraw export, printed")
+    demo.add_argument(
+        "--out", type=Path, default=Path("build/demo"), metavar="DIR", help="default build/demo"
+    )
+    demo.set_defaults(func=_demo)
+
+
+def _make(args: argparse.Namespace) -> int:
+    from common.data.dataset import Dataset, write_dataset
+
+    splits = {s: n for s, n in (("train", args.train), ("test", args.test), ("val", args.val)) if n}
+    start = time.perf_counter()
+    path = write_dataset(
+        args.name,
+        args.out,
+        splits,
+        seed=args.seed,
+        shard_size=args.shard_size,
+        progress=not args.no_progress,
+        workers=args.workers,
+    )
+    seconds = time.perf_counter() - start
+    _print_made(Dataset.open(path), seconds)
+    return 0
+
+
+def _print_made(ds: Dataset, seconds: float) -> None:
+    total = sum(ds.count(s) for s in ds.splits)
+    print(f"dataset {ds.name}: {ds.path}")
+    for split in ds.splits:
+        n = len(ds.shards(split))
+        print(f"  {split}: {ds.count(split)} scenes in {n} shard{'' if n == 1 else 's'}")
+    print(f"  max instances {ds.max_instances}, max edges {ds.max_edges}")
+    print(f"  {total} scenes in {seconds:.2f} s ({total / max(seconds, 1e-9):.1f} scenes/s)")
+
+
+def _info(args: argparse.Namespace) -> int:
+    from common.data.dataset import Dataset
+
+    ds = Dataset.open(args.dataset)
+    summary = ds.summary()
+    if args.verify:
+        ds.verify()
+        summary["verified"] = True
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _export_scenes(ds_path: Path, split: str, start: int, count: int, out: Path, fmt: str) -> list[Path]:
+    from common.data.dataset import Dataset, member_name
+    from common.errors import DatasetError
+    from common.scene.ldraw import write_scene
+
+    ds = Dataset.open(ds_path)
+    if count < 0 or start < 0 or start + count > ds.count(split):
+        raise DatasetError(
+            f"cannot export scenes {start}..{start + count - 1} of split {split!r}: it has {ds.count(split)}"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for index in range(start, start + count):
+        stem = member_name(ds.name, split, index).removesuffix(".mpd")
+        path = out / f"{stem}.{fmt}"
+        write_scene(ds.scene(split, index), path)
+        paths.append(path)
+    return paths
+
+
+def _export(args: argparse.Namespace) -> int:
+    for path in _export_scenes(args.dataset, args.split, args.start, args.count, args.out, args.format):
+        print(path)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from common.bricks.colors import color
+    from common.data.dataset import Dataset, write_dataset
+    from common.scene.ldraw import read_scene
+
+    start = time.perf_counter()
+    path = write_dataset("rc-4", args.out, DEMO_SPLITS, seed=0, shard_size=1000, progress=False)
+    _print_made(Dataset.open(path), time.perf_counter() - start)
+    files = _export_scenes(path, "test", 0, DEMO_EXPORTS, args.out / "ldraw", "ldr")
+    print(f"exported {len(files)} test scenes as LDraw (open them in LeoCAD, LDView or BrickLink Studio):")
+    for file in files:
+        print(f"  {file}")
+        for inst in read_scene(file).instances():
+            x, y, z = (float(v) for v in inst.pose[:3, 3])
+            print(
+                f"    {inst.shape.ldraw_part + '.dat':<10} {color(inst.color).name:<12} "
+                f"({x:g}, {y:g}, {z:g}) LDU, +Y up  {inst.shape.description}"
+            )
+    return 0
