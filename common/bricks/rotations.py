@@ -68,6 +68,10 @@ def inverse_rigid(t: np.ndarray) -> np.ndarray:
 
 def rotation_index(rotation: np.ndarray, atol: float = 1e-6) -> int:
     """Index in ORTHOGONAL_ROTATIONS of an axis-aligned rotation; ValueError if it is not one."""
+    rotation = np.asarray(rotation, dtype=np.float64)
+    if rotation.shape != (3, 3) or not np.isfinite(rotation).all():
+        # Without this, a NaN matrix passed as the identity (argmin of NaNs is 0, and NaN > atol is False).
+        raise ValueError(f"rotation is not axis-aligned: need a finite 3x3 matrix, got {rotation.tolist()}")
     diff = np.abs(ORTHOGONAL_ROTATIONS - rotation[None]).reshape(24, -1).max(axis=1)
     best = int(np.argmin(diff))
     if diff[best] > atol:

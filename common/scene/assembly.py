@@ -57,7 +57,7 @@ class Assembly:
         return Assembly(out.shape, out.color, out.pose, edges)
 
     def equals(self, other: Assembly) -> bool:
-        """Exact equality of present instances, poses and edges (ignoring padding)."""
+        """Equality of present instances, colours, edges and poses (poses to np.allclose tolerance)."""
         a, b = self.instance_ids, other.instance_ids
         if not np.array_equal(a, b):
             return False

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,18 @@ def _fail(code: str, reason: str) -> EditResult:
     return EditResult(False, code, reason)
 
 
+def _first_failure(*checks: Callable[[], EditResult | None]) -> EditResult | None:
+    """The result of the first failing check (run lazily, in order), or None when all pass.
+
+    A failed EditResult is falsy, so `check_a() or check_b()` would skip past failures: test for None.
+    """
+    for check in checks:
+        bad = check()
+        if bad is not None:
+            return bad
+    return None
+
+
 def _check_snap(scene: Scene, instance: int, snap: int) -> EditResult | None:
     if instance not in scene:
         return _fail("no_instance", f"no brick with id {instance}")
@@ -50,9 +63,8 @@ def _check_free(scene: Scene, instance: int, snap: int, pose: np.ndarray, where:
     inst = scene[instance]
     blocker = scene.collision.slide_hit(inst.shape, pose, snap, ignore=instance)
     if blocker is not None:
-        return _fail(
-            "blocked", f"brick {instance} cannot slide out along snap {snap} {where}: brick {blocker}"
-        )
+        reason = f"brick {instance} cannot slide out along snap {snap}{where}: brick {blocker} is in the way"
+        return _fail("blocked", reason)
     return None
 
 
@@ -91,7 +103,7 @@ def insert(scene: Scene, shape: BrickShape, color: int) -> EditResult:
             pose[:3, 3] = -shape.snap_positions[vertical[0]]
         pose = float_above(scene, shape, pose)
     bad = _check_inside(shape, pose)
-    if bad:
+    if bad is not None:
         return bad
     hit = scene.collision.static_hit(shape, pose)
     if hit is not None:
@@ -101,8 +113,11 @@ def insert(scene: Scene, shape: BrickShape, color: int) -> EditResult:
 
 def remove(scene: Scene, instance: int, snap: int) -> EditResult:
     """Remove a brick if it can slide off along the clicked snap (LTRON's motion rule)."""
-    bad = _check_snap(scene, instance, snap) or _check_free(scene, instance, snap, scene[instance].pose, "")
-    if bad:
+    bad = _first_failure(
+        lambda: _check_snap(scene, instance, snap),
+        lambda: _check_free(scene, instance, snap, scene[instance].pose, ""),
+    )
+    if bad is not None:
         return bad
     scene.remove(instance)
     return EditResult(True, instance=instance)
@@ -113,8 +128,8 @@ def place_candidates(
 ) -> list[np.ndarray] | EditResult:
     """Poses that mate the pick snap with the place snap, 4 rolls ordered closest-orientation first."""
     (pi, ps), (qi, qs) = pick, place
-    bad = _check_snap(scene, pi, ps) or _check_snap(scene, qi, qs)
-    if bad:
+    bad = _first_failure(lambda: _check_snap(scene, pi, ps), lambda: _check_snap(scene, qi, qs))
+    if bad is not None:
         return bad
     if pi == qi:
         return _fail("self", "cannot attach a brick to itself")
@@ -146,16 +161,16 @@ def pick_and_place(scene: Scene, pick: tuple[int, int], place: tuple[int, int] |
     """
     pi, ps = pick
     bad = _check_snap(scene, pi, ps)
-    if bad:
+    if bad is not None:
         return bad
     inst = scene[pi]
-    bad = _check_free(scene, pi, ps, inst.pose, "from its position")
-    if bad:
+    bad = _check_free(scene, pi, ps, inst.pose, " from its position")
+    if bad is not None:
         return bad
     if place is None:
         pose = float_above(scene, inst.shape, inst.pose, exclude=pi)
         bad = _check_inside(inst.shape, pose)
-        if bad:
+        if bad is not None:
             return bad
         scene.move(pi, pose)
         return EditResult(True, instance=pi)
@@ -164,7 +179,9 @@ def pick_and_place(scene: Scene, pick: tuple[int, int], place: tuple[int, int] |
         return candidates
     last = None
     for pose in candidates:
-        last = _check_inside(inst.shape, pose) or _check_free(scene, pi, ps, pose, "at the destination")
+        last = _check_inside(inst.shape, pose)
+        if last is None:
+            last = _check_free(scene, pi, ps, pose, " at the destination")
         if last is None:
             scene.move(pi, pose)
             return EditResult(True, instance=pi)
@@ -174,12 +191,12 @@ def pick_and_place(scene: Scene, pick: tuple[int, int], place: tuple[int, int] |
 
 def _move_checked(scene: Scene, instance: int, snap: int, pose: np.ndarray) -> EditResult:
     inst = scene[instance]
-    bad = (
-        _check_free(scene, instance, snap, inst.pose, "before moving")
-        or _check_inside(inst.shape, pose)
-        or _check_free(scene, instance, snap, pose, "at the destination")
+    bad = _first_failure(
+        lambda: _check_free(scene, instance, snap, inst.pose, " before moving"),
+        lambda: _check_inside(inst.shape, pose),
+        lambda: _check_free(scene, instance, snap, pose, " at the destination"),
     )
-    if bad:
+    if bad is not None:
         return bad
     scene.move(instance, pose)
     return EditResult(True, instance=instance)
@@ -196,7 +213,7 @@ def rotate(
             snap's own frame). The env passes the camera-aligned frame here.
     """
     bad = _check_snap(scene, instance, snap)
-    if bad:
+    if bad is not None:
         return bad
     try:
         rotation_index(np.asarray(rotation, dtype=np.float64))
@@ -218,9 +235,9 @@ def translate(
         frame: 3x3 world orientation whose columns are the axes (default: world axes).
     """
     bad = _check_snap(scene, instance, snap)
-    if bad:
+    if bad is not None:
         return bad
-    if axis not in (0, 1, 2):
+    if isinstance(axis, bool) or axis not in (0, 1, 2):
         return _fail("bad_argument", f"axis must be 0, 1 or 2, got {axis}")
     if abs(float(distance)) not in TRANSLATE_DISTANCES:
         return _fail("bad_argument", f"distance {distance} not in +-{TRANSLATE_DISTANCES}")
