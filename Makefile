@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.stamp
 
 # Extra pip arguments for the torch install only. This machine's pip config already supplies the local
-# CPU wheel; elsewhere use e.g. TORCH_PIP_ARGS="--index-url https://download.pytorch.org/whl/cpu".
+# CPU wheel; elsewhere pass pip options that point at a CPU build, e.g. TORCH_PIP_ARGS="--index-url URL".
 TORCH_PIP_ARGS ?=
 
 # pytest-xdist workers (CI has 2 cores).

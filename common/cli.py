@@ -12,6 +12,7 @@ from common.errors import InstructioNetError
 COMMAND_GROUPS: tuple[str, ...] = (
     "common.cli",
     "common.data.cli",
+    "common.env.cli",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""
 

@@ -61,7 +61,9 @@ def test_data_make_info_export(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_unknown_dataset_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["data", "make", "rc-9", "--train", "1", "--out", str(tmp_path)]) == 2
     captured = capsys.readouterr()
-    assert captured.err.strip() == "error: unknown dataset 'rc-9'; known datasets: rc-2, rc-4, rc-8"
+    from common.data.dataset import DATASETS
+
+    assert captured.err.strip() == f"error: unknown dataset 'rc-9'; known datasets: {', '.join(DATASETS)}"
     assert "Traceback" not in captured.err
 
 
@@ -77,7 +79,9 @@ def test_catalog(capsys: pytest.CaptureFixture[str]) -> None:
     brick = next(line for line in lines if " brick_2x4 " in line)
     assert brick.split()[:3] == ["20", "brick_2x4", "3001"] and brick.split()[-3:] == ["8", "8", "2"]
     assert any("wing_3x6_right" in line and "54383" in line for line in lines)
-    assert lines[-1].startswith("27 shapes")
+    from common.bricks.catalog import all_shapes
+
+    assert lines[-1].startswith(f"{len(all_shapes())} shapes")
 
 
 def test_demo(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,0 +1,328 @@
+"""The Break-and-Make gymnasium environment: break a model, remember it, rebuild it from memory."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from common.bricks.catalog import catalog, shape_by_id
+from common.bricks.rotations import ORTHOGONAL_ROTATIONS
+from common.env import spaces as S
+from common.env.config import EnvConfig
+from common.env.instructions import InstructionStack
+from common.env.scenes import open_scenes
+from common.metrics.statistics import match_statistics
+from common.render.camera import Camera
+from common.render.renderer import Renderer, RenderOutput, render_view
+from common.scene import edits
+from common.scene.assembly import Assembly
+from common.scene.scene import Scene
+
+
+class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
+    """LEGO Break and Make (LTRON, ECCV'24 variant) with an explicit instruction stack.
+
+    ## Description
+    Each episode shows an unseen assembly. In the break phase the agent takes it apart and may
+    push images of the scene onto an instruction stack; the phase switch clears the scene; in the
+    make phase it rebuilds the assembly, popping instructions as it matches them, then says done.
+
+    ## Action Space
+    A Dict (see `common.env.spaces.action_space`): `mode` picks the primitive, which reads only
+    its own keys. ROTATE (click snap, `rotation` of 24 axis-aligned rotations in the camera-aligned
+    frame, pivoting at the snap); TRANSLATE (click snap, `translation` of 30: 3 camera-aligned axes x
+    2 signs x {8, 20, 24, 48, 80} LDU); INSERT (`shape` class id, `color` palette index; floats above
+    the scene); ASSEMBLE (click snap, release snap, or release on background to lift the brick);
+    DISASSEMBLE (click snap); PUSH; POP; PHASE (break -> make, clears the scene); DONE. `button`
+    selects the polarity: 1 clicks the stud map and releases on the anti-stud map, 0 the reverse.
+    Clicks read the snap maps of the observation the agent saw.
+
+    ## Observation Space
+    `image` and `target_image` (H x W x 3 uint8; the target is the top of the instruction stack,
+    zeros when empty), `phase` (0 break, 1 make); optionally `pos_snaps`/`neg_snaps` (H x W x 2
+    int32 of (instance id, snap id)), `recolor` (from, to palette indices) and the assemblies.
+
+    ## Rewards
+    Zero in the break phase. In the make phase, the decrease of LTRON's error (misplaced-connected
+    + 2 misplaced-disconnected + FP + 3 FN against the target) divided by 3 N_target, so a make phase
+    sums to 1 - final error / (3 N).
+
+    ## Starting State
+    A scene from the dataset split (random, or `options={"index": i}`), the camera centred on its
+    rounded bounding box, the stack holding the initial image and assembly.
+
+    ## Episode End
+    Terminated by DONE. Truncated at `max_steps`, after `max_steps_without_instruction` steps
+    without push or pop, or `max_steps_unchanged` steps without a scene change (options).
+
+    ## Arguments
+    The fields of `common.env.config.EnvConfig`, as keyword arguments.
+
+    ## Version History
+    - v0: first version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, render_mode: str | None = None, **options: Any) -> None:
+        self.config = EnvConfig(**options)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.scenes = open_scenes(self.config.dataset, self.config.dataset_seed)
+        self.colors: tuple[int, ...] = tuple(self.scenes.colors)
+        """Palette: the insert action's `color` index selects an LDraw code from this tuple."""
+        size = self.config.image_size
+        self.max_class_id = catalog().max_class_id
+        self.action_space = S.action_space(size, size, self.max_class_id, len(self.colors))
+        self.observation_space = S.observation_space(
+            size,
+            size,
+            snap_maps=self.config.snap_maps,
+            assemblies=self.config.assemblies,
+            recolor_colors=len(self.colors) if self.config.selective_modification else None,
+            max_instances=self.config.max_instances,
+            max_edges=self.config.max_edges,
+            max_class_id=self.max_class_id,
+        )
+        self.renderer = Renderer(size, size, occlude_snaps=self.config.occlude_snaps)
+        self.scene = Scene()
+        self.stack = InstructionStack()
+        self.phase = S.Phase.BREAK
+        self.recolor: tuple[int, int] | None = None
+        self.initial_assembly = Assembly.empty()
+        self.target_assembly = Assembly.empty()
+        self._base_camera = Camera.default(width=size, height=size)
+        self.camera = self._base_camera
+        self._frame: RenderOutput | None = None
+        self._steps = self._since_instruction = self._unchanged = 0
+        self._error = 0
+        self.scene_index = -1
+
+    # -- gymnasium API -------------------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Start an episode on a random scene of the split.
+
+        Args:
+            options: {"index": i} picks scene i of the split; {"scene": Scene} starts from a copy of
+                a given scene instead (e.g. one read from an LDraw file; scene_index is then -1).
+        """
+        super().reset(seed=seed)
+        options = options or {}
+        if "scene" in options:
+            self.scene, index = options["scene"].copy(), -1
+        else:
+            count = self.scenes.count(self.config.split)
+            index = int(options.get("index", self.np_random.integers(count)))
+            self.scene = self.scenes.scene(self.config.split, index)
+        self.scene_index = index
+        self.initial_assembly = self.scene.assembly()
+        self.recolor = None
+        self.target_assembly = self.initial_assembly
+        if self.config.selective_modification:
+            self.recolor = self._draw_recolor()
+            self.target_assembly = _recolored(self.initial_assembly, *(self.colors[i] for i in self.recolor))
+        self.phase = S.Phase.BREAK
+        self._base_camera = Camera.for_scene(self.scene, self.config.image_size, self.config.image_size)
+        self.camera = self._jiggle()
+        self._steps = self._since_instruction = self._unchanged = 0
+        self._error = 0
+        self._frame = self.renderer.render(self.scene, self.camera)
+        self.stack.clear()
+        self.stack.push(self._frame.image, self.initial_assembly)
+        info = {"scene_index": index, "ok": True, "code": "reset", "reason": "", "mode": None}
+        return self._observation(), info
+
+    def step(self, action: dict[str, Any]) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
+        """Apply one primitive; a failed or malformed action changes nothing and says why in info."""
+        version = self.scene.version
+        mode_name: str | None = None
+        try:
+            mode = S.Mode(int(action["mode"]))
+            mode_name = mode.name.lower()
+            result = self._apply(mode, action)
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            result = edits.EditResult(False, "bad_action", f"malformed action: {exc!r}")
+        self._steps += 1
+        terminated = result.ok and mode_name == "done"
+        if result.ok and mode_name in ("push", "pop"):
+            self._since_instruction = 0
+        else:
+            self._since_instruction += 1
+        self._unchanged = 0 if self.scene.version != version else self._unchanged + 1
+        if self.config.camera_motion:
+            self.camera = self._jiggle()
+        self._frame = self.renderer.render(self.scene, self.camera)
+        reward = self._reward() if self.scene.version != version else 0.0
+        truncated = not terminated and self._truncated()
+        info = {
+            "ok": result.ok,
+            "code": result.code,
+            "reason": result.reason,
+            "mode": mode_name,
+            "phase": int(self.phase),
+            "stack_size": len(self.stack),
+            "steps": self._steps,
+            "scene_index": self.scene_index,
+        }
+        return self._observation(), reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """A 512 x 512 view of the current scene for people (render_mode="rgb_array")."""
+        if self.render_mode != "rgb_array":
+            return None
+        return render_view(self.scene, self.camera, size=512)
+
+    def close(self) -> None:
+        """Release the renderer."""
+        self.renderer.close()
+
+    # -- primitives ----------------------------------------------------------------------------
+
+    def _apply(self, mode: S.Mode, action: dict[str, Any]) -> edits.EditResult:
+        if mode == S.Mode.INSERT:
+            return self._insert(int(action["shape"]), int(action["color"]))
+        if mode == S.Mode.PUSH:
+            self.stack.push(self._current_frame().image, self.scene.assembly())
+            return edits.EditResult(True)
+        if mode == S.Mode.POP:
+            if self.stack.pop():
+                return edits.EditResult(True)
+            return edits.EditResult(False, "empty_stack", "the instruction stack is empty")
+        if mode == S.Mode.PHASE:
+            if self.phase == S.Phase.MAKE:
+                return edits.EditResult(
+                    False, "wrong_phase", "already in the make phase (use done to finish)"
+                )
+            self.phase = S.Phase.MAKE
+            self.scene.clear()
+            self._error = match_statistics(self.scene.assembly(), self.target_assembly).error
+            return edits.EditResult(True)
+        if mode == S.Mode.DONE:
+            return edits.EditResult(True)
+        button = int(action["button"])
+        if button not in (0, 1):
+            return edits.EditResult(False, "bad_action", f"button must be 0 or 1, got {button}")
+        click = self._read_snap(action["click"], stud=button == 1)
+        if click is None:
+            return edits.EditResult(False, "no_snap", "the click is not on a connection point")
+        if mode == S.Mode.DISASSEMBLE:
+            return edits.remove(self.scene, *click)
+        if mode == S.Mode.ASSEMBLE:
+            release = self._read_snap(action["release"], stud=button == 0)
+            return edits.pick_and_place(self.scene, click, release)
+        frame = self.camera.axis_frame()
+        if mode == S.Mode.ROTATE:
+            index = int(action["rotation"])
+            if not 0 < index < S.NUM_ROTATIONS:
+                return edits.EditResult(False, "bad_action", f"rotation index must be 1..23, got {index}")
+            return edits.rotate(self.scene, *click, ORTHOGONAL_ROTATIONS[index], frame)
+        index = int(action["translation"])
+        if not 0 <= index < S.NUM_TRANSLATIONS:
+            return edits.EditResult(False, "bad_action", f"translation index must be 0..29, got {index}")
+        axis, distance = S.translation(index)
+        return edits.translate(self.scene, *click, axis, distance, frame)
+
+    def _insert(self, class_id: int, color_index: int) -> edits.EditResult:
+        if not 1 <= class_id <= self.max_class_id:
+            return edits.EditResult(False, "bad_action", f"shape must be a class id 1..{self.max_class_id}")
+        if not 0 <= color_index < len(self.colors):
+            return edits.EditResult(
+                False, "bad_action", f"color must be a palette index 0..{len(self.colors) - 1}"
+            )
+        if len(self.scene) >= self.config.max_instances:
+            return edits.EditResult(
+                False, "full", f"the scene holds max_instances={self.config.max_instances}"
+            )
+        return edits.insert(self.scene, shape_by_id(class_id), self.colors[color_index])
+
+    def _read_snap(self, pixel: Any, stud: bool) -> tuple[int, int] | None:
+        row, col = (int(v) for v in np.asarray(pixel).reshape(2))
+        size = self.config.image_size
+        if not (0 <= row < size and 0 <= col < size):
+            return None
+        frame = self._current_frame()
+        instance, snap = (frame.pos_snaps if stud else frame.neg_snaps)[row, col].tolist()
+        return (instance, snap) if instance > 0 else None
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+
+    def _current_frame(self) -> RenderOutput:
+        if self._frame is None:
+            raise RuntimeError("call reset() before step()")
+        return self._frame
+
+    def _jiggle(self) -> Camera:
+        if not self.config.camera_motion:
+            return self._base_camera
+        return self._base_camera.jiggled(self.np_random)
+
+    def _draw_recolor(self) -> tuple[int, int]:
+        present = sorted({int(c) for c in self.initial_assembly.color[self.initial_assembly.instance_ids]})
+        choices = [i for i, code in enumerate(self.colors) if code in present]
+        src = int(choices[self.np_random.integers(len(choices))])
+        others = [i for i in range(len(self.colors)) if i != src]
+        return src, int(others[self.np_random.integers(len(others))])
+
+    def _reward(self) -> float:
+        if self.phase != S.Phase.MAKE:
+            return 0.0
+        error = match_statistics(self.scene.assembly(), self.target_assembly).error
+        reward = (self._error - error) / (3.0 * max(len(self.target_assembly), 1))
+        self._error = error
+        return float(reward)
+
+    def _truncated(self) -> bool:
+        cfg = self.config
+        return (
+            self._steps >= cfg.max_steps
+            or (
+                cfg.max_steps_without_instruction is not None
+                and self._since_instruction > cfg.max_steps_without_instruction
+            )
+            or (cfg.max_steps_unchanged is not None and self._unchanged >= cfg.max_steps_unchanged)
+        )
+
+    def _observation(self) -> dict[str, Any]:
+        frame = self._current_frame()
+        top = self.stack.top
+        # Copies: frames are cached and reused, and callers may keep or modify what they receive.
+        obs: dict[str, Any] = {
+            "image": frame.image.copy(),
+            "target_image": top.image.copy() if top is not None else np.zeros_like(frame.image),
+            "phase": int(self.phase),
+        }
+        if self.config.snap_maps:
+            obs["pos_snaps"], obs["neg_snaps"] = frame.pos_snaps.copy(), frame.neg_snaps.copy()
+        if self.recolor is not None:
+            obs["recolor"] = np.array(self.recolor, dtype=np.int64)
+        if self.config.assemblies:
+            target = top.assembly if top is not None else Assembly.empty()
+            if self.recolor is not None and self.phase == S.Phase.MAKE:
+                target = _recolored(target, *(self.colors[i] for i in self.recolor))
+            for key, value in (
+                ("assembly", self.scene.assembly()),
+                ("target_assembly", target),
+                ("initial_assembly", self.initial_assembly),
+            ):
+                obs[key] = self._pad(value)
+        return obs
+
+    def _pad(self, assembly: Assembly) -> dict[str, np.ndarray]:
+        cfg = self.config
+        edges = assembly.edges[:, : cfg.max_edges]  # a cap, not an error: observations must not raise
+        padded = Assembly(assembly.shape, assembly.color, assembly.pose, edges).padded(
+            cfg.max_instances, cfg.max_edges
+        )
+        return {"shape": padded.shape, "color": padded.color, "pose": padded.pose, "edges": padded.edges}
+
+
+def _recolored(assembly: Assembly, from_code: int, to_code: int) -> Assembly:
+    color = assembly.color.copy()
+    color[(assembly.shape > 0) & (color == from_code)] = to_code
+    return Assembly(assembly.shape, color, assembly.pose, assembly.edges)

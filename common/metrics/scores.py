@@ -1,0 +1,110 @@
+"""F1b, F1a, F1e and assembly edit distance (AED), as LTRON's evaluation defines them."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+from common.metrics.matching import match_assemblies
+from common.scene.assembly import Assembly
+
+Mode = Literal["fixed", "paper"]
+
+
+@dataclass(frozen=True)
+class Scores:
+    """The four metrics of the paper (section 4.1)."""
+
+    f1b: float
+    f1e: float
+    f1a: float
+    aed: float
+
+    def as_dict(self) -> dict[str, float]:
+        """{"f1b", "f1e", "f1a", "aed"}."""
+        return asdict(self)
+
+
+def f1(tp: int, fp: int, fn: int) -> float:
+    """F1 from counts; 1.0 when there is nothing to find and nothing found, 0 when p + r = 0."""
+    if tp + fp + fn == 0:
+        return 1.0
+    p = tp / (tp + fp) if tp + fp else 0.0
+    r = tp / (tp + fn) if tp + fn else 0.0
+    return 2 * p * r / (p + r) if p + r else 0.0
+
+
+def f1_bricks(pred: Assembly, target: Assembly) -> float:
+    """F1b: F1 over the multisets of (shape, colour), ignoring pose."""
+
+    def bag(a: Assembly) -> Counter[tuple[int, int]]:
+        ids = a.instance_ids
+        return Counter(zip(a.shape[ids].tolist(), a.color[ids].tolist(), strict=True))
+
+    p, g = bag(pred), bag(target)
+    tp = sum((p & g).values())
+    return f1(tp, sum(p.values()) - tp, sum(g.values()) - tp)
+
+
+def f1_assembly(pred: Assembly, target: Assembly) -> float:
+    """F1a: F1 of the bricks matched under the single best rigid transform."""
+    tp = len(match_assemblies(pred, target))
+    return f1(tp, len(pred) - tp, len(target) - tp)
+
+
+def edit_distance(pred: Assembly, target: Assembly) -> tuple[int, dict[int, int]]:
+    """AED and the correspondence it builds (pred id -> target id).
+
+    The first alignment is free; every further rigid group that must be moved costs one edit; each
+    remaining extra brick costs 1 (remove) and each missing brick 2 (insert and place).
+    """
+    used_p: set[int] = set()
+    used_g: set[int] = set()
+    correspondence: dict[int, int] = {}
+    edits = -1  # the first, global alignment is free
+    while True:
+        m = match_assemblies(pred, target, exclude_pred=used_p, exclude_target=used_g)
+        if not m.pairs:
+            break
+        edits += 1
+        correspondence.update(m.pairs)
+        used_p |= m.pairs.keys()
+        used_g |= set(m.pairs.values())
+    edits = max(edits, 0)
+    extra = len(pred) - len(used_p)
+    missing = len(target) - len(used_g)
+    return edits + extra + 2 * missing, correspondence
+
+
+def f1_edges(pred: Assembly, target: Assembly, correspondence: dict[int, int], mode: Mode = "fixed") -> float:
+    """F1e: F1 over brick-to-brick connections (snap ids ignored) mapped through a correspondence.
+
+    In "paper" mode a mapped pair keeps its order, reproducing LTRON's bug that counts a correct
+    edge whose ids swap order as both a false positive and a false negative; "fixed" sorts it.
+    """
+
+    def pairs(edges: Assembly) -> set[tuple[int, int]]:
+        live = edges.edges[:, edges.edges[0] > 0]
+        return {(a, b) for a, b in zip(live[0].tolist(), live[1].tolist(), strict=True) if 0 < a <= b}
+
+    mapped = set()
+    for a, b in pairs(pred):
+        ma, mb = correspondence.get(a, -1), correspondence.get(b, -1)
+        mapped.add((min(ma, mb), max(ma, mb)) if mode == "fixed" else (ma, mb))
+    truth = pairs(target)
+    tp = len(mapped & truth)
+    return f1(tp, len(mapped) - tp, len(truth) - tp)
+
+
+def score(pred: Assembly, target: Assembly, mode: Mode = "fixed") -> Scores:
+    """All four metrics of a predicted assembly against its target."""
+    if mode not in ("fixed", "paper"):
+        raise ValueError(f"mode must be 'fixed' or 'paper', got {mode!r}")
+    aed, correspondence = edit_distance(pred, target)
+    return Scores(
+        f1b=f1_bricks(pred, target),
+        f1e=f1_edges(pred, target, correspondence, mode),
+        f1a=f1_assembly(pred, target),
+        aed=float(aed),
+    )
