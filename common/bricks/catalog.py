@@ -22,6 +22,7 @@ from common.bricks.geometry import (
 )
 from common.bricks.rotations import rot_x
 from common.bricks.shape import PLATE_HEIGHT, STUD_PITCH, BrickShape, ConvexElement, Snap
+from common.bricks.vehicle_parts import VEHICLE_FACTORIES
 from common.errors import UnknownShapeError
 
 
@@ -166,6 +167,7 @@ _FACTORIES: tuple[Callable[[], BrickShape], ...] = (
     lambda: wedge(25, "wing_2x3_right", "43722", "Wing 2 x 3 Right", 3, 2, _WING_2X3_RIGHT),
     lambda: bracket_1x2_1x4(26),
     lambda: plate_1x1_clip(27),
+    *VEHICLE_FACTORIES,
 )
 
 RC_SHAPES: tuple[str, ...] = (

@@ -47,6 +47,15 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     export.add_argument("--format", choices=("mpd", "ldr"), default="mpd", help="file kind (default mpd)")
     export.set_defaults(func=_export)
 
+    show = sub.add_parser("show", help="render generated scenes into one PNG picture grid")
+    show.add_argument("name", help="dataset name, e.g. rc-v (scenes as `data make` generates them)")
+    show.add_argument("--count", type=int, default=16, help="number of scenes (default 16)")
+    show.add_argument("--out", type=Path, required=True, metavar="PNG", help="output image")
+    show.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    show.add_argument("--split", default="train", help="split whose scenes to draw (default train)")
+    show.add_argument("--size", type=int, default=256, metavar="PX", help="pixels per tile (default 256)")
+    show.set_defaults(func=_show)
+
     demo = subparsers.add_parser("demo", help="small RC-4 dataset + LDraw export, printed")
     demo.add_argument(
         "--out", type=Path, default=Path("build/demo"), metavar="DIR", help="default build/demo"
@@ -118,6 +127,32 @@ def _export_scenes(ds_path: Path, split: str, start: int, count: int, out: Path,
 def _export(args: argparse.Namespace) -> int:
     for path in _export_scenes(args.dataset, args.split, args.start, args.count, args.out, args.format):
         print(path)
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    """Render scenes 0..count-1 of a split with the default camera, tiled into a near-square grid."""
+    import numpy as np
+    from PIL import Image
+
+    from common.data.dataset import generate_scene, generator_for
+    from common.errors import DatasetError
+    from common.render.camera import Camera
+    from common.render.renderer import render_view
+
+    if args.count < 1 or args.size < 16:
+        raise DatasetError(f"need --count >= 1 and --size >= 16, got {args.count} and {args.size}")
+    gen, cols = generator_for(args.name), int(np.ceil(np.sqrt(args.count)))
+    grid = np.full((-(-args.count // cols) * args.size, cols * args.size, 3), 255, dtype=np.uint8)
+    for i in range(args.count):
+        scene = generate_scene(gen, args.seed, args.split, i)
+        r, c = divmod(i, cols)
+        view = render_view(scene, Camera.for_scene(scene, args.size, args.size), size=args.size)
+        grid[r * args.size : (r + 1) * args.size, c * args.size : (c + 1) * args.size] = view
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(grid).save(args.out)
+    height, width = grid.shape[:2]
+    print(f"{args.out}: {args.count} {args.name} {args.split} scenes (seed {args.seed}), {width}x{height} px")
     return 0
 
 

@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from common.bricks.catalog import shape_by_name
 from common.data.rc import RCConfig, sample_rc_scene
+from common.data.vehicles import VEHICLE_COLORS, VEHICLE_SHAPES, VehicleConfig, sample_vehicle
 from common.errors import DatasetError, InstructioNetError
 from common.scene.ldraw import scene_from_text, scene_to_text
 from common.scene.scene import Scene
@@ -75,6 +76,7 @@ DATASETS: dict[str, Callable[[], SceneGenerator]] = {
     "rc-2": _rc(2),
     "rc-4": _rc(4),
     "rc-8": _rc(8),
+    "rc-v": lambda: SceneGenerator(VehicleConfig(), sample_vehicle, VEHICLE_SHAPES, VEHICLE_COLORS),
 }
 """Known dataset names -> generator factories; add a generator with one entry here."""
 
