@@ -127,6 +127,15 @@ def _candidate_transforms(
     return [(int(counts[i]), all_t[example[i]]) for i in order.tolist()]
 
 
+def _preference(t: np.ndarray, pairs: dict[int, int]) -> tuple[bool, int]:
+    """Tie-break key between transforms that match equally many bricks (smaller wins).
+
+    The identity first, then the transform that keeps the oldest (lowest-id) predicted brick in
+    place, so a newly added brick never moves the frame the rest of the assembly is judged in.
+    """
+    return (not np.allclose(t, np.eye(4), atol=1e-6), min(pairs))
+
+
 def match_assemblies(
     pred: Assembly,
     target: Assembly,
@@ -141,8 +150,10 @@ def match_assemblies(
         exclude_pred, exclude_target: instance ids to leave out (used by the edit distance).
 
     Candidates come from voting: every same-kind pair and symmetry proposes
-    T = pose_target @ S @ inverse(pose_pred); the most-voted few are verified by greedy matching
-    against a position hash. This replaces LTRON's O(N^2) loop that rebuilt a KD-tree per candidate.
+    T = pose_target @ S @ inverse(pose_pred); candidates are verified by greedy matching against a
+    position hash, most-voted first, until the votes left cannot beat the best. Ties go to the
+    identity, then to the transform that matches the lowest predicted id. This replaces LTRON's
+    O(N^2) loop that rebuilt a KD-tree per candidate.
     """
     ps = np.array([i for i in pred.instance_ids.tolist() if i not in exclude_pred], dtype=np.int64)
     gs = np.array([i for i in target.instance_ids.tolist() if i not in exclude_target], dtype=np.int64)
@@ -150,13 +161,14 @@ def match_assemblies(
         return Matching({}, np.eye(4) if transform is None else transform)
     if transform is not None:
         return Matching(_greedy(pred, target, transform, ps, gs), transform)
-    best = Matching({}, np.eye(4))
+    best, best_key = Matching({}, np.eye(4)), (True, 0)
     for votes, t in _candidate_transforms(pred, target, ps, gs):
-        if votes <= len(best):
-            break  # no later candidate can beat the best: votes are an upper bound
+        if votes < len(best) or (votes == len(best) and not best_key[0]):
+            break  # votes bound the matches, and a tie cannot beat an identity best
         pairs = _greedy(pred, target, t, ps, gs)
-        if len(pairs) > len(best):
-            best = Matching(pairs, t)
-            if len(pairs) == min(len(ps), len(gs)):
-                break
+        if not pairs:
+            continue
+        key = _preference(t, pairs)
+        if len(pairs) > len(best) or (len(pairs) == len(best) and key < best_key):
+            best, best_key = Matching(pairs, t), key
     return best

@@ -144,7 +144,14 @@ class Renderer:
         assert self._merged is not None
         merged = self._merged
         body = depth if self.occlude_snaps else None
-        pos, neg = snap_maps(camera, merged.snap_positions, merged.snap_polarities, merged.snap_labels, body)
+        pos, neg = snap_maps(
+            camera,
+            merged.snap_positions,
+            merged.snap_polarities,
+            merged.snap_labels,
+            body,
+            mated=_mated(scene, merged.snap_labels),
+        )
         self._output = RenderOutput(image=image, pos_snaps=_frozen(pos), neg_snaps=_frozen(neg))
         self._output_key = key
         return self._output
@@ -246,6 +253,16 @@ class Renderer:
 
 
 _VIEW_RENDERERS: dict[tuple[int, int], Renderer] = {}
+
+
+def _mated(scene: Scene, labels: np.ndarray) -> np.ndarray:
+    """(S,) bool: which (instance, snap) labels are connected in the scene."""
+    edges = scene.edges()
+    if not edges:
+        return np.zeros(len(labels), dtype=bool)
+    pairs = np.array(edges, dtype=np.int64)
+    mated_keys = pairs[:, 0] * 65536 + pairs[:, 2]
+    return np.isin(labels[:, 0].astype(np.int64) * 65536 + labels[:, 1], mated_keys)
 
 
 def render_view(scene: Scene, camera: Camera, size: int = 512) -> np.ndarray:

@@ -44,6 +44,7 @@ def snap_maps(
     body_depth: np.ndarray | None = None,
     radius: float = SNAP_RADIUS,
     tolerance: float = OCCLUSION_TOLERANCE,
+    mated: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both snap maps, stud (+) and anti-stud (-), in one vectorised pass.
 
@@ -56,12 +57,16 @@ def snap_maps(
             or None to draw every snap regardless of bodies.
         radius: proxy sphere radius, LDU.
         tolerance: occluded mode: LDU a proxy may lie behind the body surface and still show.
+        mated: (S,) bool, snaps already connected. Free snaps are drawn over mated ones (each group
+            z-buffered in itself): only a free snap can take a new connection, so a free one behind
+            a mated one (a wheel pin under a covered chassis stud) must still be clickable.
 
     Returns:
         (pos_map, neg_map), each (H, W, 2) int32, (0, 0) where no snap of that polarity is drawn.
     """
     layers = (np.asarray(polarities).reshape(-1) < 0).astype(np.int64)
-    maps = _rasterise(camera, positions, labels, layers, 2, body_depth, radius, tolerance)
+    priority = None if mated is None else np.asarray(mated, dtype=np.int64).reshape(-1)
+    maps = _rasterise(camera, positions, labels, layers, 2, body_depth, radius, tolerance, priority)
     return maps[0], maps[1]
 
 
@@ -87,8 +92,12 @@ def _rasterise(
     body_depth: np.ndarray | None,
     radius: float,
     tolerance: float,
+    priority: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(n_layers, H, W, 2) maps; snap i is drawn into map layers[i] (z-buffered within each map)."""
+    """(n_layers, H, W, 2) maps; snap i is drawn into map layers[i] (z-buffered within each map).
+
+    With a priority (S,) of 0 or 1, every priority-0 candidate of a pixel beats every priority-1 one.
+    """
     height, width = camera.height, camera.width
     out = np.zeros((n_layers * height * width, 2), dtype=np.int32)
     shaped = out.reshape(n_layers, height, width, 2)
@@ -124,10 +133,11 @@ def _rasterise(
         pix, dep, own = pix[keep], dep[keep], own[keep]
     if len(pix) == 0:
         return shaped
-    # z-buffer: one sort by (map, pixel, depth) packed into an int64 key; the first of each pixel wins.
+    # z-buffer: one sort by (map, pixel, priority, depth) packed into an int64 key; the first wins.
     slot = layers[own] * (height * width) + pix
     quantised = np.clip(dep * _DEPTH_STEPS_PER_LDU, 0, (1 << 32) - 1).astype(np.int64)
-    order = np.argsort((slot << 32) | quantised)
+    rank = np.zeros_like(own) if priority is None else priority[own]
+    order = np.argsort((slot << 33) | (rank << 32) | quantised)
     slot_sorted = slot[order]
     first = np.ones(len(order), dtype=bool)
     first[1:] = slot_sorted[1:] != slot_sorted[:-1]

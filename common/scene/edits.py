@@ -1,9 +1,13 @@
-"""Edit operations over a Scene: each validates fully, then changes the scene only on success."""
+"""Edit operations over a Scene: each validates fully, then changes the scene only on success.
+
+Every op takes `commit`: with commit=False it is a dry run that returns what would happen (the
+EditResult, with the resulting pose) and leaves the scene untouched; the expert plans this way.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,7 +31,9 @@ class EditResult:
     code: str = "ok"
     reason: str = ""
     instance: int | None = None
-    """The instance the edit created or moved (on success)."""
+    """The instance the edit created, moved or removed (on success; None for an uncommitted insert)."""
+    pose: np.ndarray | None = field(default=None, compare=False)
+    """The pose the brick ends up in (on success); what a dry run (commit=False) would produce."""
 
     def __bool__(self) -> bool:
         return self.ok
@@ -90,7 +96,7 @@ def float_above(scene: Scene, shape: BrickShape, pose: np.ndarray, exclude: int 
     return out
 
 
-def insert(scene: Scene, shape: BrickShape, color: int) -> EditResult:
+def insert(scene: Scene, shape: BrickShape, color: int, commit: bool = True) -> EditResult:
     """Add a brick upright: at the origin in an empty scene, else floating above the assembly.
 
     As in LTRON, the first vertical snap is moved onto the origin (x = z = 0 above the scene) before
@@ -108,10 +114,12 @@ def insert(scene: Scene, shape: BrickShape, color: int) -> EditResult:
     hit = scene.collision.static_hit(shape, pose)
     if hit is not None:
         return _fail("collision", f"inserted {shape.name} would collide with brick {hit}")
-    return EditResult(True, instance=scene.add(shape, color, pose, check_collision=False))
+    if not commit:
+        return EditResult(True, pose=pose)
+    return EditResult(True, instance=scene.add(shape, color, pose, check_collision=False), pose=pose)
 
 
-def remove(scene: Scene, instance: int, snap: int) -> EditResult:
+def remove(scene: Scene, instance: int, snap: int, commit: bool = True) -> EditResult:
     """Remove a brick if it can slide off along the clicked snap (LTRON's motion rule)."""
     bad = _first_failure(
         lambda: _check_snap(scene, instance, snap),
@@ -119,7 +127,8 @@ def remove(scene: Scene, instance: int, snap: int) -> EditResult:
     )
     if bad is not None:
         return bad
-    scene.remove(instance)
+    if commit:
+        scene.remove(instance)
     return EditResult(True, instance=instance)
 
 
@@ -153,7 +162,9 @@ def mating_poses(
     return sorted(poses, key=lambda p: -float(np.trace(current[:3, :3].T @ p[:3, :3])))
 
 
-def pick_and_place(scene: Scene, pick: tuple[int, int], place: tuple[int, int] | None) -> EditResult:
+def pick_and_place(
+    scene: Scene, pick: tuple[int, int], place: tuple[int, int] | None, commit: bool = True
+) -> EditResult:
     """Move a brick so its pick snap mates the place snap; place=None lifts it above the scene.
 
     The brick must be free to slide off its pick snap where it is, and free to slide in along the
@@ -172,8 +183,7 @@ def pick_and_place(scene: Scene, pick: tuple[int, int], place: tuple[int, int] |
         bad = _check_inside(inst.shape, pose)
         if bad is not None:
             return bad
-        scene.move(pi, pose)
-        return EditResult(True, instance=pi)
+        return _commit_move(scene, pi, pose, commit)
     candidates = place_candidates(scene, pick, place)
     if isinstance(candidates, EditResult):
         return candidates
@@ -183,13 +193,18 @@ def pick_and_place(scene: Scene, pick: tuple[int, int], place: tuple[int, int] |
         if last is None:
             last = _check_free(scene, pi, ps, pose, " at the destination")
         if last is None:
-            scene.move(pi, pose)
-            return EditResult(True, instance=pi)
+            return _commit_move(scene, pi, pose, commit)
     assert last is not None
     return _fail(last.code, f"no collision-free roll: {last.reason}")
 
 
-def _move_checked(scene: Scene, instance: int, snap: int, pose: np.ndarray) -> EditResult:
+def _commit_move(scene: Scene, instance: int, pose: np.ndarray, commit: bool) -> EditResult:
+    if commit:
+        scene.move(instance, pose)
+    return EditResult(True, instance=instance, pose=pose)
+
+
+def _move_checked(scene: Scene, instance: int, snap: int, pose: np.ndarray, commit: bool) -> EditResult:
     inst = scene[instance]
     bad = _first_failure(
         lambda: _check_free(scene, instance, snap, inst.pose, " before moving"),
@@ -198,12 +213,16 @@ def _move_checked(scene: Scene, instance: int, snap: int, pose: np.ndarray) -> E
     )
     if bad is not None:
         return bad
-    scene.move(instance, pose)
-    return EditResult(True, instance=instance)
+    return _commit_move(scene, instance, pose, commit)
 
 
 def rotate(
-    scene: Scene, instance: int, snap: int, rotation: np.ndarray, frame: np.ndarray | None = None
+    scene: Scene,
+    instance: int,
+    snap: int,
+    rotation: np.ndarray,
+    frame: np.ndarray | None = None,
+    commit: bool = True,
 ) -> EditResult:
     """Rotate a brick about its clicked snap by an axis-aligned rotation.
 
@@ -223,11 +242,17 @@ def rotate(
     snap_world = inst.pose @ inst.shape.snaps[snap].frame
     pivot = transform(snap_world[:3, :3] if frame is None else frame, snap_world[:3, 3])
     pose = pivot @ transform(rotation) @ inverse_rigid(pivot) @ inst.pose
-    return _move_checked(scene, instance, snap, _snap_to_lattice(pose))
+    return _move_checked(scene, instance, snap, _snap_to_lattice(pose), commit)
 
 
 def translate(
-    scene: Scene, instance: int, snap: int, axis: int, distance: float, frame: np.ndarray | None = None
+    scene: Scene,
+    instance: int,
+    snap: int,
+    axis: int,
+    distance: float,
+    frame: np.ndarray | None = None,
+    commit: bool = True,
 ) -> EditResult:
     """Translate a brick by one of the discrete distances (signed) along axis 0, 1 or 2 of a frame.
 
@@ -244,7 +269,7 @@ def translate(
     axes = np.eye(3) if frame is None else np.asarray(frame, dtype=np.float64)
     pose = scene[instance].pose.copy()
     pose[:3, 3] += axes[:, axis] * float(distance)
-    return _move_checked(scene, instance, snap, pose)
+    return _move_checked(scene, instance, snap, pose, commit)
 
 
 def _snap_to_lattice(pose: np.ndarray) -> np.ndarray:

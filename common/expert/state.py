@@ -1,0 +1,80 @@
+"""ExpertState and ExpertLabel: what the expert reads from an env, and what it answers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from common.env.break_and_make import BreakAndMakeEnv
+from common.env.spaces import Phase
+from common.scene.assembly import Assembly
+from common.scene.scene import Scene
+
+
+@dataclass(frozen=True, eq=False)
+class ExpertState:
+    """Everything the expert needs; any state, including ones a learner reached.
+
+    Attributes:
+        scene: the current scene (read, never changed).
+        stack: assemblies of the instruction stack, bottom first.
+        target: the make-phase goal once the stack is empty (recoloured for selective modification).
+        phase: break or make.
+        pos_snaps, neg_snaps: the snap maps of the observation the agent sees (clicks read these).
+        axis_frame: the camera-aligned frame rotate and translate act in.
+        colors: the insert palette (LDraw codes).
+        recolor: (from, to) LDraw codes applied to stack assemblies in the make phase, or None.
+    """
+
+    scene: Scene
+    stack: list[Assembly]
+    target: Assembly
+    phase: Phase
+    pos_snaps: np.ndarray
+    neg_snaps: np.ndarray
+    axis_frame: np.ndarray
+    colors: tuple[int, ...]
+    recolor: tuple[int, int] | None = None
+
+    @classmethod
+    def from_env(cls, env: BreakAndMakeEnv) -> ExpertState:
+        """The state of a (reset) BreakAndMakeEnv."""
+        frame = env._current_frame()
+        recolor = None
+        if env.recolor is not None:
+            recolor = (env.colors[env.recolor[0]], env.colors[env.recolor[1]])
+        return cls(
+            scene=env.scene,
+            stack=env.stack.assemblies(),
+            target=env.target_assembly,
+            phase=Phase(env.phase),
+            pos_snaps=frame.pos_snaps,
+            neg_snaps=frame.neg_snaps,
+            axis_frame=env.camera.axis_frame(),
+            colors=env.colors,
+            recolor=recolor,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class ExpertLabel:
+    """The expert's answer for one state.
+
+    Attributes:
+        valid: False when the state is beyond recovery (TERMINATE EARLY); nothing else is meaningful.
+        kind: the primitive's name (e.g. "disassemble", "push") or "terminate".
+        action: one full env action, drawn at random among the equally good ones.
+        click_mask: (H, W) bool, every pixel that would be an equally correct click for this mode,
+            button and parameter (the union of the snaps' pixels).
+        release_mask: (H, W) bool, every equally correct release for the drawn click.
+        reason: why the expert gave up, or a short note of what it plans.
+    """
+
+    valid: bool
+    kind: str
+    action: dict[str, Any]
+    click_mask: np.ndarray
+    release_mask: np.ndarray
+    reason: str = ""
