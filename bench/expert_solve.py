@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import multiprocessing
 import statistics
 from collections.abc import Sequence
@@ -37,13 +38,10 @@ def run(dataset: str, episodes: int, random_share: float, workers: int) -> list[
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
-    args = parse_args(
-        __doc__ or "",
-        argv,
-        lambda p: p.add_argument(
-            "--workers", type=int, default=2, help="processes (results do not depend on it)"
-        ),
-    )
+    def extra(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--workers", type=int, default=2, help="processes (results do not depend on it)")
+
+    args = parse_args(__doc__ or "", argv, extra)
     sizes = QUICK if args.quick else FULL
     figures: dict[str, float] = {}
     units: dict[str, str] = {}
