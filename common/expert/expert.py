@@ -377,7 +377,7 @@ def _beyond_recovery(stats: MatchStatistics, current: Assembly, reference: Assem
 def _equivalent_snaps(shape: BrickShape, snap: int) -> list[int]:
     """Snaps that play the role of `snap` when the shape sits in a symmetric equivalent of a pose."""
     target = shape.snaps[snap]
-    found = []
+    found: list[int] = []
     for sym in shape.symmetry_rotations:
         position, axis = sym.T @ target.position, sym.T @ target.axis
         close = (np.abs(shape.snap_positions - position).max(axis=1) < 1e-6) & (
