@@ -13,6 +13,7 @@ COMMAND_GROUPS: tuple[str, ...] = (
     "common.cli",
     "common.data.cli",
     "common.env.cli",
+    "common.metrics.cli",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""
 

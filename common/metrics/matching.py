@@ -49,37 +49,51 @@ def poses_match(class_id: int, a: np.ndarray, b: np.ndarray) -> bool:
     return False
 
 
-def _position_key(position: np.ndarray) -> tuple[int, int, int]:
-    x, y, z = np.floor(position / (2 * POSITION_TOLERANCE)).astype(int).tolist()
-    return x, y, z
+_IDENTITY = np.eye(4)
+_Key = tuple[int, int, int, int, int]
+"""(shape, colour, cell x, cell y, cell z)."""
+_OFFSETS = [(0, 0, 0)] + [
+    (x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if x or y or z
+]
+
+
+def _cells(positions: np.ndarray) -> list[list[int]]:
+    # Cells twice the tolerance wide: a match lies in the 3x3x3 block of cells around a key.
+    cells: list[list[int]] = np.floor(positions / (2 * POSITION_TOLERANCE)).astype(np.int64).tolist()
+    return cells
+
+
+def _target_index(target: Assembly, gs: np.ndarray) -> dict[_Key, list[int]]:
+    """Targets hashed by (shape, colour, position cell), built once per matching."""
+    index: dict[_Key, list[int]] = defaultdict(list)
+    for g, (x, y, z) in zip(gs.tolist(), _cells(target.pose[gs, :3, 3]), strict=True):
+        index[(int(target.shape[g]), int(target.color[g]), x, y, z)].append(g)
+    return index
 
 
 def _greedy(
-    pred: Assembly, target: Assembly, t: np.ndarray, allowed_p: np.ndarray, allowed_g: np.ndarray
+    pred: Assembly, target: Assembly, t: np.ndarray, ps: np.ndarray, index: dict[_Key, list[int]]
 ) -> dict[int, int]:
-    """One-to-one pairs under transform t, each target used once, via a position hash of the targets."""
-    buckets: dict[tuple[int, int, int], list[int]] = defaultdict(list)
-    for g in allowed_g.tolist():
-        buckets[_position_key(target.pose[g, :3, 3])].append(g)
+    """One-to-one pairs under transform t, each target used once, looked up in the target index."""
+    moved = np.einsum("ij,njk->nik", t, pred.pose[ps])
     used: set[int] = set()
     pairs: dict[int, int] = {}
-    for p in allowed_p.tolist():
-        moved = t @ pred.pose[p]
-        kx, ky, kz = _position_key(moved[:3, 3])
-        # Cells are twice the tolerance wide, so a match lies in the 3x3x3 block around the key.
-        near = (
-            g
-            for dx in (-1, 0, 1)
-            for dy in (-1, 0, 1)
-            for dz in (-1, 0, 1)
-            for g in buckets.get((kx + dx, ky + dy, kz + dz), ())
-        )
-        for g in near:
-            if g in used or target.shape[g] != pred.shape[p] or target.color[g] != pred.color[p]:
-                continue
-            if poses_match(int(pred.shape[p]), moved, target.pose[g]):
-                used.add(g)
-                pairs[p] = g
+    for k, (p, (x, y, z)) in enumerate(zip(ps.tolist(), _cells(moved[:, :3, 3]), strict=True)):
+        shape, color = int(pred.shape[p]), int(pred.color[p])
+        # The brick's own cell first: on the lattice that is where its match is.
+        for dx, dy, dz in _OFFSETS:
+            bucket = index.get((shape, color, x + dx, y + dy, z + dz))
+            found = (
+                next(
+                    (g for g in bucket if g not in used and poses_match(shape, moved[k], target.pose[g])),
+                    None,
+                )
+                if bucket
+                else None
+            )
+            if found is not None:
+                used.add(found)
+                pairs[p] = found
                 break
     return pairs
 
@@ -133,7 +147,7 @@ def _preference(t: np.ndarray, pairs: dict[int, int]) -> tuple[bool, int]:
     The identity first, then the transform that keeps the oldest (lowest-id) predicted brick in
     place, so a newly added brick never moves the frame the rest of the assembly is judged in.
     """
-    return (not np.allclose(t, np.eye(4), atol=1e-6), min(pairs))
+    return (bool(np.abs(t - _IDENTITY).max() > 1e-6), min(pairs))
 
 
 def match_assemblies(
@@ -142,12 +156,15 @@ def match_assemblies(
     transform: np.ndarray | None = None,
     exclude_pred: set[int] | frozenset[int] = frozenset(),
     exclude_target: set[int] | frozenset[int] = frozenset(),
+    tie_break: bool = True,
 ) -> Matching:
     """The rigid transform aligning the most (shape, colour, pose) pairs, and its one-to-one pairs.
 
     Args:
         transform: evaluate only this transform (e.g. the identity, as the expert does).
         exclude_pred, exclude_target: instance ids to leave out (used by the edit distance).
+        tie_break: resolve ties between equally good transforms (identity, then lowest id) rather
+            than keeping the first found; the edit distance's later rounds skip it for speed.
 
     Candidates come from voting: every same-kind pair and symmetry proposes
     T = pose_target @ S @ inverse(pose_pred); candidates are verified by greedy matching against a
@@ -159,13 +176,14 @@ def match_assemblies(
     gs = np.array([i for i in target.instance_ids.tolist() if i not in exclude_target], dtype=np.int64)
     if len(ps) == 0 or len(gs) == 0:
         return Matching({}, np.eye(4) if transform is None else transform)
+    index = _target_index(target, gs)
     if transform is not None:
-        return Matching(_greedy(pred, target, transform, ps, gs), transform)
+        return Matching(_greedy(pred, target, transform, ps, index), transform)
     best, best_key = Matching({}, np.eye(4)), (True, 0)
     for votes, t in _candidate_transforms(pred, target, ps, gs):
-        if votes < len(best) or (votes == len(best) and not best_key[0]):
-            break  # votes bound the matches, and a tie cannot beat an identity best
-        pairs = _greedy(pred, target, t, ps, gs)
+        if votes < len(best) or (votes == len(best) and (not tie_break or not best_key[0])):
+            break  # votes bound the matches; a tie cannot beat an identity best (or is not wanted)
+        pairs = _greedy(pred, target, t, ps, index)
         if not pairs:
             continue
         key = _preference(t, pairs)

@@ -47,24 +47,31 @@ def f1_bricks(pred: Assembly, target: Assembly) -> float:
     return f1(tp, sum(p.values()) - tp, sum(g.values()) - tp)
 
 
-def f1_assembly(pred: Assembly, target: Assembly) -> float:
-    """F1a: F1 of the bricks matched under the single best rigid transform."""
-    tp = len(match_assemblies(pred, target))
+def f1_assembly(pred: Assembly, target: Assembly, matched: int | None = None) -> float:
+    """F1a: F1 of the bricks matched under the single best rigid transform.
+
+    Args:
+        matched: the size of that matching when already known (the edit distance computes it first).
+    """
+    tp = len(match_assemblies(pred, target)) if matched is None else matched
     return f1(tp, len(pred) - tp, len(target) - tp)
 
 
-def edit_distance(pred: Assembly, target: Assembly) -> tuple[int, dict[int, int]]:
-    """AED and the correspondence it builds (pred id -> target id).
+def edit_distance(pred: Assembly, target: Assembly) -> tuple[int, dict[int, int], int]:
+    """AED, the correspondence it builds (pred id -> target id), and the size of its first matching.
 
     The first alignment is free; every further rigid group that must be moved costs one edit; each
-    remaining extra brick costs 1 (remove) and each missing brick 2 (insert and place).
+    remaining extra brick costs 1 (remove) and each missing brick 2 (insert and place). The first
+    matching is F1a's, so its size is returned for reuse.
     """
     used_p: set[int] = set()
     used_g: set[int] = set()
     correspondence: dict[int, int] = {}
     edits = -1  # the first, global alignment is free
+    first = -1
     while True:
-        m = match_assemblies(pred, target, exclude_pred=used_p, exclude_target=used_g)
+        m = match_assemblies(pred, target, exclude_pred=used_p, exclude_target=used_g, tie_break=first < 0)
+        first = len(m) if first < 0 else first
         if not m.pairs:
             break
         edits += 1
@@ -74,7 +81,7 @@ def edit_distance(pred: Assembly, target: Assembly) -> tuple[int, dict[int, int]
     edits = max(edits, 0)
     extra = len(pred) - len(used_p)
     missing = len(target) - len(used_g)
-    return edits + extra + 2 * missing, correspondence
+    return edits + extra + 2 * missing, correspondence, first
 
 
 def f1_edges(pred: Assembly, target: Assembly, correspondence: dict[int, int], mode: Mode = "fixed") -> float:
@@ -101,10 +108,10 @@ def score(pred: Assembly, target: Assembly, mode: Mode = "fixed") -> Scores:
     """All four metrics of a predicted assembly against its target."""
     if mode not in ("fixed", "paper"):
         raise ValueError(f"mode must be 'fixed' or 'paper', got {mode!r}")
-    aed, correspondence = edit_distance(pred, target)
+    aed, correspondence, first = edit_distance(pred, target)
     return Scores(
         f1b=f1_bricks(pred, target),
         f1e=f1_edges(pred, target, correspondence, mode),
-        f1a=f1_assembly(pred, target),
+        f1a=f1_assembly(pred, target, matched=first),
         aed=float(aed),
     )
