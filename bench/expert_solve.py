@@ -38,6 +38,7 @@ def run(dataset: str, episodes: int, random_share: float, workers: int) -> list[
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
+
     def extra(parser: argparse.ArgumentParser) -> None:
         parser.add_argument("--workers", type=int, default=2, help="processes (results do not depend on it)")
 
