@@ -6,9 +6,9 @@ import functools
 from collections.abc import Callable, Sequence
 
 import numpy as np
-import trimesh
 
 from common.bricks.geometry import (
+    assemble_shape,
     box_element,
     box_mesh,
     cells_inside,
@@ -17,39 +17,11 @@ from common.bricks.geometry import (
     prism_element,
     prism_mesh,
     snap_frames,
-    stud_mesh,
-    symmetry_set,
 )
 from common.bricks.rotations import rot_x
-from common.bricks.shape import PLATE_HEIGHT, STUD_PITCH, BrickShape, ConvexElement, Snap
+from common.bricks.shape import PLATE_HEIGHT, STUD_PITCH, BrickShape
 from common.bricks.vehicle_parts import VEHICLE_FACTORIES
 from common.errors import UnknownShapeError
-
-
-def _assemble(
-    name: str,
-    class_id: int,
-    part: str,
-    description: str,
-    body: Sequence[trimesh.Trimesh],
-    collision: Sequence[ConvexElement],
-    snaps: tuple[Snap, ...],
-) -> BrickShape:
-    from common.bricks.shape import Polarity  # local: keeps the module header about builders
-
-    studs = [stud_mesh(s.frame) for s in snaps if s.polarity == Polarity.STUD]
-    mesh = trimesh.util.concatenate([*body, *studs])
-    assert isinstance(mesh, trimesh.Trimesh)
-    return BrickShape(
-        name=name,
-        class_id=class_id,
-        ldraw_part=part,
-        description=description,
-        mesh=mesh,
-        collision=tuple(collision),
-        snaps=snaps,
-        symmetry=symmetry_set(collision, snaps),
-    )
 
 
 def rect(class_id: int, part: str, nx: int, nz: int, plates: int) -> BrickShape:
@@ -64,7 +36,7 @@ def rect(class_id: int, part: str, nx: int, nz: int, plates: int) -> BrickShape:
         snap_frames((x, -height, z) for x, z in cells),
     )
     small, large = sorted((nx, nz))
-    return _assemble(
+    return assemble_shape(
         f"{kind}_{small}x{large}",
         class_id,
         part,
@@ -91,7 +63,7 @@ def wedge(
         snap_frames((x, -PLATE_HEIGHT, z) for x, z in cells),
     )
     body = prism_mesh(outline, -PLATE_HEIGHT, 0.0)
-    return _assemble(
+    return assemble_shape(
         name, class_id, part, description, [body], [prism_element(outline, -PLATE_HEIGHT, 0.0)], snaps
     )
 
@@ -103,7 +75,7 @@ def bracket_1x2_1x4(class_id: int) -> BrickShape:
     top = snap_frames((x, 0.0, 0.0) for x in (-10.0, 10.0))
     side = snap_frames(((x, 2.0, 18.0) for x in (-30.0, -10.0, 10.0, 30.0)), rot_x(1))
     bottom = snap_frames((x, -8.0, 0.0) for x in (-10.0, 10.0))
-    return _assemble(
+    return assemble_shape(
         "bracket_1x2_1x4",
         class_id,
         "2436",
@@ -118,7 +90,7 @@ def plate_1x1_clip(class_id: int) -> BrickShape:
     """Plate 1 x 1 with Clip Light (4081): the clip is geometry only (clips are unsupported snaps)."""
     plate_lo, plate_hi = (-10.0, -8.0, -10.0), (10.0, 0.0, 10.0)
     clip_lo, clip_hi = (-4.0, -8.0, 10.0), (4.0, -2.0, 16.0)
-    return _assemble(
+    return assemble_shape(
         "plate_1x1_clip",
         class_id,
         "4081b",

@@ -13,6 +13,7 @@ from common.bricks.shape import (
     STUD_HEIGHT,
     STUD_PITCH,
     STUD_RADIUS,
+    BrickShape,
     ConvexElement,
     Polarity,
     Snap,
@@ -146,3 +147,33 @@ def symmetry_set(collision: Sequence[ConvexElement], snaps: Sequence[Snap]) -> t
             continue
         found.append(idx)
     return tuple(found)
+
+
+def assemble_shape(
+    name: str,
+    class_id: int,
+    part: str,
+    description: str,
+    body: Sequence[trimesh.Trimesh],
+    collision: Sequence[ConvexElement],
+    snaps: tuple[Snap, ...],
+    decoration: Sequence[trimesh.Trimesh] = (),
+) -> BrickShape:
+    """A BrickShape from body meshes, collision elements and snaps; stud cylinders are added.
+
+    Args:
+        decoration: geometry that is drawn but never collides (pins, caps, hinge fingers).
+    """
+    studs = [stud_mesh(s.frame) for s in snaps if s.polarity == Polarity.STUD and s.kind == "stud"]
+    mesh = trimesh.util.concatenate([*body, *studs, *decoration])
+    assert isinstance(mesh, trimesh.Trimesh)
+    return BrickShape(
+        name=name,
+        class_id=class_id,
+        ldraw_part=part,
+        description=description,
+        mesh=mesh,
+        collision=tuple(collision),
+        snaps=snaps,
+        symmetry=symmetry_set(collision, snaps),
+    )

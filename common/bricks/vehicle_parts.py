@@ -27,14 +27,13 @@ import numpy as np
 import trimesh
 
 from common.bricks.geometry import (
+    assemble_shape,
     box_element,
     box_mesh,
     grid_positions,
     prism_element,
     prism_mesh,
     snap_frames,
-    stud_mesh,
-    symmetry_set,
 )
 from common.bricks.rotations import rot_x, rot_z, transform
 from common.bricks.shape import COLLISION_MARGIN, PLATE_HEIGHT, BrickShape, ConvexElement, Polarity, Snap
@@ -91,20 +90,7 @@ def _build(
 
     decoration: geometry that is drawn but never collides (pins, masts' caps, hinge fingers).
     """
-    snaps = _snaps(entries)
-    studs = [stud_mesh(s.frame) for s in snaps if s.polarity == Polarity.STUD and s.kind == STUD]
-    mesh = trimesh.util.concatenate([*body, *studs, *decoration])
-    assert isinstance(mesh, trimesh.Trimesh)
-    return BrickShape(
-        name=name,
-        class_id=class_id,
-        ldraw_part=part,
-        description=description,
-        mesh=mesh,
-        collision=tuple(collision),
-        snaps=snaps,
-        symmetry=symmetry_set(collision, snaps),
-    )
+    return assemble_shape(name, class_id, part, description, body, collision, _snaps(entries), decoration)
 
 
 def _ngon(radius: float, sides: int = SIDES) -> list[tuple[float, float]]:
