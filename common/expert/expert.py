@@ -1,4 +1,34 @@
-"""The expert's decision procedure: paper Algorithm 1 with LTRON's details (ltron-facts section 5)."""
+"""The expert's decision procedure: paper Algorithm 1 with LTRON's details (ltron-facts section 5).
+
+Every label is computed from the state alone (no memory between calls), so the expert labels states
+a learner reached as well as its own. docs/expert.md has the full account and the measured figures.
+
+Break phase: one brick off per instruction. The removal order is:
+
+1. wrong bricks first (a learner's insertions or moves), when there are any;
+2. among bricks whose removal does not split their neighbours into separate groups: first those that
+   could be rebuilt directly, i.e. one of the snaps they are attached to (their place snaps) would be
+   drawn in the snap map of the state without them, seen as the make phase will rebuild it (moved by
+   the transform that puts the oldest brick at the identity pose); top-down (highest top first), all
+   bricks at one height equally good;
+3. then those whose place snaps would be hidden, top-down: removed late, they are rebuilt early, while
+   the free snaps that can serve as proxies for them (below) are still free;
+4. the oldest brick (lowest id) last; then, if none of the above can be removed, any brick top-down.
+
+The prediction runs the env's snap-map rule (free snaps drawn over mated ones, z-buffered among snaps
+of one polarity) for every connection of the scene in one vectorised pass.
+
+Make phase: insert the missing brick, turn it to its target orientation, then assemble it along a
+missing connection to a correctly placed neighbour. When no place snap is drawn (a wheel pin on the far
+side of an axle plate, behind the chassis' free studs), the brick is translated into place: translate
+offsets reach exactly the multiples of LATTICE = 4 LDU, so a brick off that lattice of its target is
+first attached to another visible free snap of the same kind that puts it on the lattice (a proxy: the
+near pin for a far wheel), lifted off (an assemble released on the background keeps x and z and
+lifts by whole bricks) when it cannot be turned where it hangs, turned about a snap that keeps it on
+the lattice (rotations that do come first whenever a brick is turned), and then moved along the
+shortest feasible sequence of translations, every step of which must click a snap that the predicted
+snap map draws and that is free to slide off before and after.
+"""
 
 from __future__ import annotations
 
@@ -12,17 +42,24 @@ from common.bricks.rotations import ORTHOGONAL_ROTATIONS, inverse_rigid, rotatio
 from common.bricks.shape import BrickShape
 from common.env.cursor import SnapPixels, click_button
 from common.env.spaces import NUM_TRANSLATIONS, Mode, Phase, translation
+from common.expert.lattice import fewest_moves, lattice_units
 from common.expert.state import ExpertLabel, ExpertState
-from common.metrics.matching import poses_match
+from common.expert.visibility import SnapCloud, place_visibility
+from common.metrics.matching import match_assemblies, poses_match
 from common.metrics.statistics import MatchStatistics, match_statistics
 from common.scene import edits
 from common.scene.assembly import Assembly
-from common.scene.scene import Scene
+from common.scene.scene import WORLD_LIMIT, Scene, world_bounds
+
+PLAN_SLACK = 2
+"""Translate plans may be this many moves longer than the fewest moves ignoring collisions and visibility."""
+_BACKGROUND = (0, 0)
+"""Release target of an assemble that lifts the brick off (a release on the background)."""
 
 
 @dataclass(frozen=True)
 class _Option:
-    """One equally good cursor action: mode, button, click snap, release snap, parameter."""
+    """One equally good cursor action: mode, button, click snap, release snap (or _BACKGROUND), parameter."""
 
     mode: Mode
     button: int
@@ -47,6 +84,11 @@ class _Maps:
     def shape(self) -> tuple[int, int]:
         h, w = self._raw[1].shape[:2]
         return h, w
+
+    def background(self, polarity: int) -> np.ndarray:
+        """(H, W) bool: the pixels where the map of this polarity shows no snap."""
+        mask: np.ndarray = self._raw[polarity][..., 0] == 0
+        return mask
 
 
 def _blank_action(height: int, width: int) -> dict[str, Any]:
@@ -79,6 +121,8 @@ class _Labeller:
         self.rng = rng
         self.maps = _Maps(state)
         self.scene: Scene = state.scene
+        self._snap_cloud: SnapCloud | None = None
+        self._slide_cache: dict[tuple[int, tuple[float, ...], tuple[float, ...]], bool] = {}
 
     # -- results ---------------------------------------------------------------------------------
 
@@ -106,7 +150,9 @@ class _Labeller:
         click_mask = self.maps[click_polarity].mask(sorted({o.click for o in same}))
         release_mask = self._empty_mask()
         releases = sorted({o.release for o in same if o.click == primary.click and o.release is not None})
-        if releases:
+        if primary.release == _BACKGROUND:
+            release_mask = self.maps.background(-click_polarity)
+        elif releases:
             release_mask = self.maps[-click_polarity].mask(releases)
         click_pixels = self.maps[click_polarity].pixels(*primary.click)
         h, w = self.maps.shape
@@ -114,7 +160,10 @@ class _Labeller:
         action.update(mode=int(primary.mode), button=primary.button)
         action["click"] = click_pixels[int(self.rng.integers(len(click_pixels)))].astype(np.int64)
         if primary.release is not None:
-            release_pixels = self.maps[-click_polarity].pixels(*primary.release)
+            if primary.release == _BACKGROUND:
+                release_pixels = np.argwhere(release_mask)
+            else:
+                release_pixels = self.maps[-click_polarity].pixels(*primary.release)
             action["release"] = release_pixels[int(self.rng.integers(len(release_pixels)))].astype(np.int64)
         if primary.mode == Mode.ROTATE:
             action["rotation"] = primary.param
@@ -166,10 +215,16 @@ class _Labeller:
         misplaced = {**stats.connected, **stats.disconnected}
         ((brick, goal_id),) = misplaced.items()
         desired = inverse_rigid(stats.matching.transform) @ goal.pose[goal_id]
+        edges = self._missing_edges(brick, goal_id, goal, stats)
+        # Connected by position, not by snap id: on a symmetric neighbour (an axle plate turned by 180
+        # degrees) the same snap id may lie on the other side.
         shape = self.scene[brick].shape
-        if brick in stats.connected or not _orientation_ok(shape.class_id, self.scene[brick].pose, desired):
-            return self.rotate(brick, desired, connected=brick in stats.connected)
-        return self.assemble(brick, goal_id, goal, stats, desired)
+        attached = {place: own for own, place in self.scene.connections.edges_of(brick).items()}
+        if any(attached.get(place, -1) in _equivalent_snaps(shape, snap) for snap, place in edges):
+            return self.rotate(brick, desired, connected=True)
+        if not _orientation_ok(shape.class_id, self.scene[brick].pose, desired):
+            return self.rotate(brick, desired, connected=False)
+        return self.assemble(brick, desired, edges, stats)
 
     def _recolored(self, assembly: Assembly) -> Assembly:
         if self.s.recolor is None:
@@ -182,27 +237,56 @@ class _Labeller:
     # -- primitives ------------------------------------------------------------------------------
 
     def remove(self, restrict: list[int] | None, reason: str) -> ExpertLabel:
-        """Disassemble options for the highest removable brick(s).
+        """Disassemble options for the best removable brick(s): see the module docstring for the order.
 
         Without a restriction the oldest (lowest-id) brick goes last, as in LTRON: RC scenes start
         from instance 1 at the origin, so rebuilding starts from the brick that lands there.
         """
         pool = restrict if restrict is not None else [i.id for i in self.scene.instances()]
         last = [min(pool)] if restrict is None and len(pool) > 1 else []
-        levels: dict[float, list[int]] = defaultdict(list)
-        for brick in pool:
-            if brick not in last:
-                levels[round(float(self.scene[brick].bounds[1, 1]), 3)].append(brick)
-        ordered = [levels[y] for y in sorted(levels, reverse=True)] + [last]
+        hidden = self._rebuild_hidden() if restrict is None else set()
         # First only bricks whose removal leaves the rest as connected as it was: a brick left floating
         # in an instruction could not be attached again in the make phase. Then any brick.
         for keep_connected in (True, False):
-            for level in ordered:
-                bricks = [b for b in level if not keep_connected or not self._splits(b)]
-                options = [o for brick in bricks for o in self._removal_options(brick)]
-                if options:
-                    return self.cursor(options, reason)
+            tiers: tuple[list[int], list[int]] = ([], [])
+            for brick in pool:
+                if brick not in last:
+                    tiers[int(keep_connected and brick in hidden)].append(brick)
+            for tier in tiers:
+                levels: dict[float, list[int]] = defaultdict(list)
+                for brick in tier:
+                    levels[round(float(self.scene[brick].bounds[1, 1]), 3)].append(brick)
+                for y in sorted(levels, reverse=True):
+                    bricks = [b for b in levels[y] if not keep_connected or not self._splits(b)]
+                    options = [o for brick in bricks for o in self._removal_options(brick)]
+                    if options:
+                        return self.cursor(options, reason)
+            options = [o for brick in last for o in self._removal_options(brick)]
+            if options:
+                return self.cursor(options, reason)
         return self.terminate("no removable brick has a visible free connection point")
+
+    def _rebuild_hidden(self) -> set[int]:
+        """Bricks none of whose place snaps would show when rebuilding them, were they removed now."""
+        if self.s.camera is None or not len(self.scene):
+            return set()
+        cloud = SnapCloud(self.scene, self.s.camera, self._rebuild_frame())
+        return {brick for brick, shown in place_visibility(cloud).items() if not shown}
+
+    def _rebuild_frame(self) -> np.ndarray:
+        """The transform from this scene's frame to the one the make phase will rebuild it in.
+
+        The make phase starts by inserting the oldest brick, which lands at the identity pose, and then
+        places every brick by the matching of the rebuilt scene to the instruction's assembly; so the
+        rebuilt scene is this one moved by the inverse of the transform matching that first brick.
+        """
+        first = self.scene[min(i.id for i in self.scene.instances())]
+        shape = np.array([0, first.shape.class_id], dtype=np.int64)
+        color = np.array([0, first.color], dtype=np.int64)
+        edges = np.zeros((4, 0), dtype=np.int64)
+        placed = Assembly(shape, color, np.stack([np.eye(4), np.eye(4)]), edges)
+        original = Assembly(shape, color, np.stack([np.eye(4), first.pose]), edges)
+        return inverse_rigid(match_assemblies(placed, original).transform)
 
     def _splits(self, brick: int) -> bool:
         """Whether removing a brick would split its neighbours into more than one connected group."""
@@ -246,7 +330,13 @@ class _Labeller:
         )
 
     def rotate(self, brick: int, desired: np.ndarray, connected: bool) -> ExpertLabel:
-        """Rotate options: every visible pivot snap and rotation index that reaches the orientation."""
+        """Rotate options: every visible pivot snap and rotation index that reaches the orientation.
+
+        Rotations that leave the brick on the translate lattice of its target position come first (the
+        brick may have to be translated into place). An attached brick on that lattice whose every
+        rotation leaves it (a rotation about the snap it hangs on would swing it into its neighbour) is
+        lifted off instead.
+        """
         inst = self.scene[brick]
         frame = self.s.axis_frame
         indices = set()
@@ -257,9 +347,9 @@ class _Labeller:
             except ValueError:
                 continue
         indices.discard(0)
-        options = []
+        options, on_lattice = [], []
         for snap in inst.shape.snaps:
-            if not self.maps[int(snap.polarity)].visible(brick, snap.index):
+            if not self._visible(brick, snap.index):
                 continue
             for index in sorted(indices):
                 result = edits.rotate(
@@ -269,26 +359,37 @@ class _Labeller:
                     continue
                 if connected and not poses_match(inst.shape.class_id, result.pose, desired):
                     continue  # about a correctly mated snap the rotation must land exactly in place
-                options.append(
-                    _Option(Mode.ROTATE, click_button(snap.polarity), (brick, snap.index), param=index)
-                )
+                option = _Option(Mode.ROTATE, click_button(snap.polarity), (brick, snap.index), param=index)
+                options.append(option)
+                if self._lattice_moves(result.pose, desired) is not None:
+                    on_lattice.append(option)
+        if on_lattice:
+            return self.cursor(on_lattice, "turn the brick to its target orientation")
+        if self._lattice_moves(inst.pose, desired) is not None:
+            if self.scene.connections.edges_of(brick):
+                lift = self._lift_options(brick)
+                if lift:
+                    return self.cursor(lift, "lift the brick off to turn it on the lattice of its target")
         if not options:
             return self.terminate(f"brick {brick} cannot be rotated into its target orientation")
         return self.cursor(options, "turn the brick to its target orientation")
 
-    def assemble(
-        self, brick: int, goal_id: int, goal: Assembly, stats: MatchStatistics, desired: np.ndarray
-    ) -> ExpertLabel:
-        """Pick-and-place along a missing target edge to a correctly placed neighbour, else translate.
+    def _visible(self, instance: int, snap: int) -> bool:
+        polarity = int(self.scene[instance].shape.snaps[snap].polarity)
+        return self.maps[polarity].visible(instance, snap)
+
+    def _missing_edges(
+        self, brick: int, goal_id: int, goal: Assembly, stats: MatchStatistics
+    ) -> list[tuple[int, tuple[int, int]]]:
+        """A misplaced brick's target connections to correctly placed ones: (snap, (neighbour, its snap)).
 
         Snap ids of the goal's edges are mapped onto the current bricks by position, because a
         symmetric brick (or neighbour) may sit in an equivalent pose whose snaps are numbered otherwise.
         """
-        inst = self.scene[brick]
         to_current = {g: p for p, g in stats.true_positives.items()}
         back = inverse_rigid(stats.matching.transform)
         live = goal.edges[:, goal.edges[0] == goal_id]
-        options = []
+        out = []
         for _, other_goal, snap, other_snap in live.T.tolist():
             neighbour = to_current.get(other_goal)
             if neighbour is None:
@@ -296,26 +397,261 @@ class _Labeller:
             place = self._snap_at(
                 neighbour, back @ goal.pose[other_goal], other_snap, int(goal.shape[other_goal])
             )
-            if place is None or not self.maps[-int(inst.shape.snaps[snap].polarity)].visible(
-                neighbour, place
-            ):
+            if place is not None:
+                out.append((snap, (neighbour, place)))
+        return out
+
+    def assemble(
+        self,
+        brick: int,
+        desired: np.ndarray,
+        edges: list[tuple[int, tuple[int, int]]],
+        stats: MatchStatistics,
+    ) -> ExpertLabel:
+        """Pick-and-place along a missing target edge to a correctly placed neighbour, else approach.
+
+        When no such place snap is visible (a wheel pin behind the chassis' free studs), the brick is
+        translated into place; off the translate lattice of its target it is first attached to some
+        other visible snap (a proxy) that puts it on that lattice.
+        """
+        inst = self.scene[brick]
+        options = []
+        stuck = False
+        for snap, place in edges:
+            if not self._visible(*place):
                 continue
             for pick in _equivalent_snaps(inst.shape, snap):
-                polarity = int(inst.shape.snaps[pick].polarity)
-                if not self.maps[polarity].visible(brick, pick):
+                if not self._visible(brick, pick):
                     continue
-                result = edits.pick_and_place(self.scene, (brick, pick), (neighbour, place), commit=False)
+                if not self._slides_free(brick, inst.pose, pick):
+                    stuck = True  # it could be attached, were it not wedged where it floats
+                    continue
+                result = edits.pick_and_place(self.scene, (brick, pick), place, commit=False)
                 if (
                     result.ok
                     and result.pose is not None
                     and poses_match(inst.shape.class_id, result.pose, desired)
                 ):
-                    options.append(
-                        _Option(Mode.ASSEMBLE, click_button(polarity), (brick, pick), (neighbour, place))
-                    )
+                    polarity = int(inst.shape.snaps[pick].polarity)
+                    options.append(_Option(Mode.ASSEMBLE, click_button(polarity), (brick, pick), place))
         if options:
             return self.cursor(options, "attach the brick along a missing connection")
+        if stuck and not self.scene.connections.edges_of(brick):
+            lift = self._lift_options(brick)
+            if lift:
+                return self.cursor(lift, "lift the brick clear of the bricks in its way")
+        hidden = [place for _, place in edges if not self._visible(*place)]
+        cloud = self._cloud()
+        if hidden and (cloud is None or any(cloud.visible(hidden, brick))):
+            # The brick itself hides a place snap: moving it toward its target uncovers it.
+            return self.translate(brick, desired)
+        if self._lattice_moves(inst.pose, desired) is not None:
+            planned = self._planned_translation(brick, desired)
+            if planned is not None:
+                return planned
+        else:
+            proxy = self._proxy(brick, desired, stats, {place for _, place in edges})
+            if proxy is not None:
+                return proxy
         return self.translate(brick, desired)
+
+    # -- planning moves off the connections the target has -----------------------------------------
+
+    def _lattice_moves(self, pose: np.ndarray, desired: np.ndarray) -> int | None:
+        """Fewest translations from pose to the desired position (no obstacles), None off the lattice."""
+        return fewest_moves(self.s.axis_frame.T @ (desired[:3, 3] - pose[:3, 3]))
+
+    def _cloud(self) -> SnapCloud | None:
+        if self.s.camera is None:
+            return None
+        if self._snap_cloud is None:
+            self._snap_cloud = SnapCloud(self.scene, self.s.camera)
+        return self._snap_cloud
+
+    def _lift_options(self, brick: int) -> list[_Option]:
+        """Assemble options releasing on the background: the brick floats above the scene, x and z kept."""
+        shape = self.scene[brick].shape
+        options = []
+        for snap in shape.snaps:
+            if self._visible(brick, snap.index):
+                if edits.pick_and_place(self.scene, (brick, snap.index), None, commit=False).ok:
+                    options.append(
+                        _Option(Mode.ASSEMBLE, click_button(snap.polarity), (brick, snap.index), _BACKGROUND)
+                    )
+        return options
+
+    def _proxy(
+        self,
+        brick: int,
+        desired: np.ndarray,
+        stats: MatchStatistics,
+        places: set[tuple[int, int]],
+    ) -> ExpertLabel | None:
+        """Attach the brick to a visible free snap of a correctly placed brick that puts it on the lattice.
+
+        Among the attachments whose pose lies on the translate lattice of the target, those already in
+        the target orientation come first, then those with the fewest translations left.
+        """
+        inst = self.scene[brick]
+        shape = inst.shape
+        picks = [snap for snap in shape.snaps if self._visible(brick, snap.index)]
+        wanted = {(snap.kind, -int(snap.polarity)) for snap in picks}
+        free: dict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
+        for other in stats.true_positives:
+            taken = self.scene.connections.edges_of(other)
+            for snap in self.scene[other].shape.snaps:
+                key = (snap.kind, int(snap.polarity))
+                if (
+                    key in wanted
+                    and snap.index not in taken
+                    and (other, snap.index) not in places
+                    and self._visible(other, snap.index)
+                ):
+                    free[key].append((other, snap.index))
+        ranked: dict[tuple[int, int], list[_Option]] = defaultdict(list)
+        for pick in picks:
+            for other, place in free[(pick.kind, -int(pick.polarity))]:
+                frame = self.scene[other].pose @ self.scene[other].shape.snaps[place].frame
+                rolls = edits.mating_poses(shape, pick.index, frame, inst.pose)
+                if all(self._lattice_moves(pose, desired) is None for pose in rolls):
+                    continue
+                result = edits.pick_and_place(self.scene, (brick, pick.index), (other, place), commit=False)
+                if not result.ok or result.pose is None:
+                    continue
+                moves = self._lattice_moves(result.pose, desired)
+                if moves is None:
+                    continue
+                turned = 0 if _orientation_ok(shape.class_id, result.pose, desired) else 1
+                if turned and not self._liftable(brick, result.pose, (brick, pick.index), (other, place)):
+                    continue  # it could neither be turned there nor lifted off to be turned
+                ranked[(turned, moves)].append(
+                    _Option(Mode.ASSEMBLE, click_button(pick.polarity), (brick, pick.index), (other, place))
+                )
+        if not ranked:
+            return None
+        return self.cursor(ranked[min(ranked)], "attach the brick where it can be translated into place")
+
+    def _liftable(self, brick: int, pose: np.ndarray, *mated: tuple[int, int]) -> bool:
+        """Whether the brick, attached at pose by the `mated` snaps, would show a snap free to slide off."""
+        cloud = self._cloud()
+        shape = self.scene[brick].shape
+        queries = [(brick, snap.index) for snap in shape.snaps]
+        shown = (
+            cloud.visible(queries, brick, pose, mated=mated) if cloud is not None else [True] * len(queries)
+        )
+        return any(
+            ok and self._slides_free(brick, pose, snap.index)
+            for snap, ok in zip(shape.snaps, shown, strict=True)
+        )
+
+    def _planned_translation(self, brick: int, desired: np.ndarray) -> ExpertLabel | None:
+        """First moves of the shortest feasible translate sequences to the target position.
+
+        Every step must be a legal translate: a visible snap of the brick to click (predicted with the
+        snap-map rasteriser for the states after the first), free to slide off along that snap before
+        and after the move. Plans up to PLAN_SLACK moves longer than the obstacle-free minimum are tried.
+        """
+        inst = self.scene[brick]
+        frame = self.s.axis_frame
+        delta = frame.T @ (desired[:3, 3] - inst.pose[:3, 3])
+        need = fewest_moves(delta)
+        if not need:
+            return None
+        visible = [snap.index for snap in inst.shape.snaps if self._visible(brick, snap.index)]
+        memo: dict[tuple[tuple[int, ...], int], bool] = {}
+        first: dict[int, list[int]] = {}  # translation index -> snaps a click on which moves the brick
+        for length in range(need, need + PLAN_SLACK + 1):
+            options: list[_Option] = []
+            for index in range(NUM_TRANSLATIONS):
+                axis, distance = translation(index)
+                rest = delta.copy()
+                rest[axis] -= distance
+                left = fewest_moves(rest)
+                if left is None or left > length - 1:
+                    continue
+                if index not in first:
+                    first[index] = [
+                        snap
+                        for snap in visible
+                        if edits.translate(self.scene, brick, snap, axis, distance, frame, commit=False).ok
+                    ]
+                if first[index] and self._reachable(brick, desired, rest, length - 1, memo):
+                    options.extend(
+                        _Option(
+                            Mode.TRANSLATE,
+                            click_button(inst.shape.snaps[snap].polarity),
+                            (brick, snap),
+                            param=index,
+                        )
+                        for snap in first[index]
+                    )
+            if options:
+                return self.cursor(options, "move the brick along a translate plan to its target position")
+        return None
+
+    def _reachable(
+        self,
+        brick: int,
+        desired: np.ndarray,
+        rest: np.ndarray,
+        depth: int,
+        memo: dict[tuple[tuple[int, ...], int], bool],
+    ) -> bool:
+        """Whether `depth` legal translations take the brick from desired - rest to the target position."""
+        units = lattice_units(rest)
+        assert units is not None
+        key = (tuple(units.tolist()), depth)
+        if key in memo:
+            return memo[key]
+        memo[key] = False
+        if depth == 0:
+            memo[key] = not units.any()
+            return memo[key]
+        frame = self.s.axis_frame
+        inst = self.scene[brick]
+        pose = inst.pose.copy()
+        pose[:3, 3] = desired[:3, 3] - frame @ rest
+        clickable = self._clickable_at(brick, pose)
+        if not clickable:
+            return False
+        for index in range(NUM_TRANSLATIONS):
+            axis, distance = translation(index)
+            after = rest.copy()
+            after[axis] -= distance
+            left = fewest_moves(after)
+            if left is None or left > depth - 1:
+                continue
+            moved = pose.copy()
+            moved[:3, 3] += frame[:, axis] * distance
+            if np.abs(world_bounds(inst.shape, moved)).max() > WORLD_LIMIT:
+                continue
+            if any(self._slides_free(brick, moved, snap) for snap in clickable) and self._reachable(
+                brick, desired, after, depth - 1, memo
+            ):
+                memo[key] = True
+                return True
+        return False
+
+    def _clickable_at(self, brick: int, pose: np.ndarray) -> list[int]:
+        """Snaps of the brick, moved to pose, that would be drawn and are free to slide off there."""
+        shape = self.scene[brick].shape
+        cloud = self._cloud()
+        queries = [(brick, snap.index) for snap in shape.snaps]
+        shown = cloud.visible(queries, brick, pose) if cloud is not None else [True] * len(queries)
+        return [
+            snap.index
+            for snap, ok in zip(shape.snaps, shown, strict=True)
+            if ok and self._slides_free(brick, pose, snap.index)
+        ]
+
+    def _slides_free(self, brick: int, pose: np.ndarray, snap: int) -> bool:
+        shape = self.scene[brick].shape
+        direction = pose[:3, :3] @ shape.snap_axes[snap] * float(shape.snap_polarities[snap])
+        key = (brick, tuple(np.round(pose[:3, 3], 3).tolist()), tuple(np.round(direction, 6).tolist()))
+        if key not in self._slide_cache:
+            hit = self.scene.collision.slide_hit(shape, pose, snap, ignore=brick)
+            self._slide_cache[key] = hit is None
+        return self._slide_cache[key]
 
     def _snap_at(self, instance: int, goal_pose: np.ndarray, goal_snap: int, class_id: int) -> int | None:
         """The current instance's snap lying where goal_snap of the goal brick (posed at goal_pose) lies."""

@@ -9,6 +9,7 @@ import numpy as np
 
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.spaces import Phase
+from common.render.camera import Camera
 from common.scene.assembly import Assembly
 from common.scene.scene import Scene
 
@@ -26,6 +27,8 @@ class ExpertState:
         axis_frame: the camera-aligned frame rotate and translate act in.
         colors: the insert palette (LDraw codes).
         recolor: (from, to) LDraw codes applied to stack assemblies in the make phase, or None.
+        camera: the camera the snap maps are drawn with, or None (the expert then cannot predict
+            which connection points a later state will show, and removes bricks plainly top-down).
     """
 
     scene: Scene
@@ -37,6 +40,7 @@ class ExpertState:
     axis_frame: np.ndarray
     colors: tuple[int, ...]
     recolor: tuple[int, int] | None = None
+    camera: Camera | None = None
 
     @classmethod
     def from_env(cls, env: BreakAndMakeEnv) -> ExpertState:
@@ -55,6 +59,7 @@ class ExpertState:
             axis_frame=env.camera.axis_frame(),
             colors=env.colors,
             recolor=recolor,
+            camera=env.camera,
         )
 
 
