@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.common import median_rate, parse_args, report
+from bench.common import median_rate, parse_args, pin_cores, report
 from bench.scenes import rc8_scenes, vehicle_scene
 from common.bricks.rotations import rot_y
 from common.bricks.shape import BrickShape
@@ -153,6 +153,7 @@ def update_times(scene: Scene, edits: int, rng: np.random.Generator) -> tuple[li
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
     args = parse_args(__doc__ or "", argv)
+    print(f"collision: {pin_cores(args.cores)}")
     count, repeats, edits, n_rc = (3000, 3, 1500, 4) if args.quick else (20000, 7, 10000, 16)
     rng = np.random.default_rng(0)
     vehicle = vehicle_scene()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -26,9 +27,27 @@ def parse_args(
     parser.add_argument(
         "--quick", action="store_true", help="fewer repetitions, under a minute; same figures"
     )
+    parser.add_argument(
+        "--cores",
+        type=int,
+        default=1,
+        help="pin the process to this many cores (0: leave the affinity alone)",
+    )
     if extra is not None:
         extra(parser)
     return parser.parse_args(argv)
+
+
+def pin_cores(cores: int) -> str:
+    """Pin this process (and the threads it starts later, e.g. llvmpipe's) to the first `cores` cores.
+
+    Targets are per core; call this before creating renderers. Returns a line saying what was done.
+    """
+    if cores <= 0 or not hasattr(os, "sched_setaffinity"):
+        return f"{os.cpu_count()} cores (affinity untouched)"
+    allowed = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, set(allowed[:cores]))
+    return f"pinned to cores {sorted(os.sched_getaffinity(0))}"
 
 
 def time_repeats(fn: Callable[[int], object], repeats: int) -> list[float]:

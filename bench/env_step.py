@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.common import parse_args, report
+from bench.common import parse_args, pin_cores, report
 from common.bricks.catalog import shape_by_name
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.cursor import click_button, snap_pixels
@@ -112,6 +112,7 @@ def run_random(env: BreakAndMakeEnv, steps: int, seed: int) -> float:
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
     args = parse_args(__doc__ or "", argv)
+    print(f"env_step: {pin_cores(args.cores)}")
     repeats, steps = (3, 100) if args.quick else (5, 400)
     env = BreakAndMakeEnv(dataset="rc-8", snap_maps=True, max_steps_without_instruction=None)
     env.reset(seed=0)  # warm-up: shader compile, catalog and collision caches

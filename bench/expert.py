@@ -5,7 +5,7 @@ from __future__ import annotations
 import statistics
 from collections.abc import Sequence
 
-from bench.common import parse_args, report
+from bench.common import parse_args, pin_cores, report
 from common.data.dataset import DATASETS
 from common.env.break_and_make import BreakAndMakeEnv
 from common.expert.expert import Expert
@@ -25,6 +25,7 @@ def label_ms(dataset: str, episodes: int) -> float:
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
     args = parse_args(__doc__ or "", argv)
+    print(f"expert: {pin_cores(args.cores)}")
     episodes = 5 if args.quick else 30
     print(
         f"expert: median ms per label over every state of {episodes} expert episodes per dataset, one process"

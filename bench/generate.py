@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from bench.common import median_rate, parse_args, report
+from bench.common import median_rate, parse_args, pin_cores, report
 from common.data.dataset import generate_scene, generator_for
 
 DATASETS = ("rc-8", "rc-4", "rc-2")
@@ -25,6 +25,7 @@ def measure(name: str, scenes: int, repeats: int) -> float:
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
     args = parse_args(__doc__ or "", argv)
+    print(f"generate: {pin_cores(args.cores)}")
     repeats, scenes = (3, 10) if args.quick else (5, 40)
     print(f"generate: median over {repeats} repeats of {scenes} scenes each, one process (sample_rc_scene)")
     figures, units = {}, {}

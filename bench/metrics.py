@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from bench.common import parse_args, report
+from bench.common import parse_args, pin_cores, report
 from common.bricks.rotations import rot_y, transform
 from common.data.dataset import generate_scene, generator_for
 from common.metrics.scores import score
@@ -43,6 +43,7 @@ def perturbed(target: Assembly, rng: np.random.Generator) -> list[Assembly]:
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
     args = parse_args(__doc__ or "", argv)
+    print(f"metrics: {pin_cores(args.cores)}")
     scenes = 5 if args.quick else 40
     gen = generator_for("rc-v")
     targets = [generate_scene(gen, 0, "test", i).assembly() for i in range(scenes)]

@@ -18,8 +18,6 @@ By default the process is pinned to one CPU core (the target is "<= 8 ms at 40 b
 
 from __future__ import annotations
 
-import argparse
-import os
 import statistics
 import time
 from collections.abc import Callable, Sequence
@@ -27,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.common import parse_args, report
+from bench.common import parse_args, pin_cores, report
 from common.bricks.catalog import shape_by_name
 from common.bricks.colors import RC_COLORS
 from common.bricks.colors import color as ldraw_color
@@ -227,22 +225,10 @@ class GlSnapPasses:
         release_offscreen(self.gl)
 
 
-def _pin(cores: int) -> str:
-    if cores <= 0 or not hasattr(os, "sched_setaffinity"):
-        return f"{os.cpu_count()} cores (affinity untouched)"
-    allowed = sorted(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, set(allowed[:cores]))
-    return f"pinned to cores {sorted(os.sched_getaffinity(0))}"
-
-
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
-
-    def extra(parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--cores", type=int, default=1, help="pin to this many cores (0: leave as is)")
-
-    args = parse_args(__doc__.splitlines()[0] if __doc__ else "", argv, extra)
-    pinned = _pin(args.cores)
+    args = parse_args(__doc__.splitlines()[0] if __doc__ else "", argv)
+    pinned = pin_cores(args.cores)
     repeats = 30 if args.quick else 200
     from common.render.renderer import Renderer
 
