@@ -42,7 +42,7 @@ from common.bricks.rotations import ORTHOGONAL_ROTATIONS, inverse_rigid, rotatio
 from common.bricks.shape import BrickShape
 from common.env.cursor import SnapPixels, click_button
 from common.env.spaces import NUM_TRANSLATIONS, Mode, Phase, translation
-from common.expert.lattice import fewest_moves, lattice_units
+from common.expert.lattice import fewest_moves, lattice_units, useful_translations
 from common.expert.state import ExpertLabel, ExpertState
 from common.expert.visibility import SnapCloud, place_visibility
 from common.metrics.matching import match_assemblies, poses_match
@@ -562,13 +562,7 @@ class _Labeller:
         first: dict[int, list[int]] = {}  # translation index -> snaps a click on which moves the brick
         for length in range(need, need + PLAN_SLACK + 1):
             options: list[_Option] = []
-            for index in range(NUM_TRANSLATIONS):
-                axis, distance = translation(index)
-                rest = delta.copy()
-                rest[axis] -= distance
-                left = fewest_moves(rest)
-                if left is None or left > length - 1:
-                    continue
+            for index, axis, distance, rest in useful_translations(delta, length):
                 if index not in first:
                     first[index] = [
                         snap
@@ -614,13 +608,7 @@ class _Labeller:
         clickable = self._clickable_at(brick, pose)
         if not clickable:
             return False
-        for index in range(NUM_TRANSLATIONS):
-            axis, distance = translation(index)
-            after = rest.copy()
-            after[axis] -= distance
-            left = fewest_moves(after)
-            if left is None or left > depth - 1:
-                continue
+        for _, axis, distance, after in useful_translations(rest, depth):
             moved = pose.copy()
             moved[:3, 3] += frame[:, axis] * distance
             if np.abs(world_bounds(inst.shape, moved)).max() > WORLD_LIMIT:

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import functools
 from collections import deque
+from collections.abc import Iterator
 
 import numpy as np
 
+from common.env.spaces import NUM_TRANSLATIONS, translation
 from common.scene import edits
 from common.scene.scene import WORLD_LIMIT
 
@@ -50,3 +52,17 @@ def fewest_moves(delta: np.ndarray) -> int | None:
     if np.abs(units).max() > bound:
         return None
     return int(counts[units + bound].sum())
+
+
+def useful_translations(delta: np.ndarray, budget: int) -> Iterator[tuple[int, int, float, np.ndarray]]:
+    """Translations worth trying: those after which the rest can still be covered in budget - 1 moves.
+
+    Yields (index, axis, signed distance, rest), with delta and rest in LDU, camera-aligned frame.
+    """
+    for index in range(NUM_TRANSLATIONS):
+        axis, distance = translation(index)
+        rest = np.asarray(delta, dtype=np.float64).copy()
+        rest[axis] -= distance
+        left = fewest_moves(rest)
+        if left is not None and left <= budget - 1:
+            yield index, axis, distance, rest
