@@ -1,0 +1,31 @@
+"""Every benchmark runs with --quick and ends with one JSON line carrying its contract figure names."""
+
+from __future__ import annotations
+
+import importlib
+import json
+
+import pytest
+
+CONTRACTS = {
+    "collision": {"static_checks_per_s", "motion_checks_per_s", "connect_update_ms"},
+    "generate": {"rc8_scenes_per_s"},
+    "render": {"obs_ms_40", "naive_obs_ms_40"},
+    "env_step": {"rc8_valid_steps_per_s", "rc8_random_steps_per_s"},
+    "expert": {"rc8_label_ms", "rcv_label_ms"},
+    "metrics": {"rcv_metrics_ms"},
+}
+
+
+@pytest.mark.egl
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CONTRACTS))
+def test_quick_run_prints_the_contract_figures(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    module = importlib.import_module(f"bench.{name}")
+    module.main(["--quick", "--cores", "0"])
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    line = json.loads(last)
+    assert line["bench"] == name
+    assert CONTRACTS[name] <= set(line["figures"])
+    assert set(line["figures"]) == set(line["units"])
+    assert all(isinstance(v, (int, float)) for v in line["figures"].values())
