@@ -33,69 +33,20 @@ snap map draws and that is free to slide off before and after.
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS, inverse_rigid, rotation_index
-from common.bricks.shape import BrickShape
-from common.env.cursor import SnapPixels, click_button
-from common.env.spaces import NUM_TRANSLATIONS, Mode, Phase, translation
-from common.expert.lattice import fewest_moves, lattice_units, useful_translations
+from common.env.cursor import click_button
+from common.env.spaces import Mode, Phase
+from common.expert.base import Option, equivalent_snaps, orientation_ok
+from common.expert.placement import Placement
 from common.expert.state import ExpertLabel, ExpertState
 from common.expert.visibility import SnapCloud, place_visibility
 from common.metrics.matching import match_assemblies, poses_match
 from common.metrics.statistics import MatchStatistics, match_statistics
 from common.scene import edits
 from common.scene.assembly import Assembly
-from common.scene.scene import WORLD_LIMIT, Scene, world_bounds
-
-PLAN_SLACK = 2
-"""Translate plans may be this many moves longer than the fewest moves ignoring collisions and visibility."""
-_BACKGROUND = (0, 0)
-"""Release target of an assemble that lifts the brick off (a release on the background)."""
-
-
-@dataclass(frozen=True)
-class _Option:
-    """One equally good cursor action: mode, button, click snap, release snap (or _BACKGROUND), parameter."""
-
-    mode: Mode
-    button: int
-    click: tuple[int, int]
-    release: tuple[int, int] | None = None
-    param: int = 0
-
-
-class _Maps:
-    """Lazily indexed snap maps, by polarity (+1 studs, -1 anti-studs)."""
-
-    def __init__(self, state: ExpertState) -> None:
-        self._raw = {1: state.pos_snaps, -1: state.neg_snaps}
-        self._index: dict[int, SnapPixels] = {}
-
-    def __getitem__(self, polarity: int) -> SnapPixels:
-        if polarity not in self._index:
-            self._index[polarity] = SnapPixels(self._raw[polarity])
-        return self._index[polarity]
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        h, w = self._raw[1].shape[:2]
-        return h, w
-
-    def background(self, polarity: int) -> np.ndarray:
-        """(H, W) bool: the pixels where the map of this polarity shows no snap."""
-        mask: np.ndarray = self._raw[polarity][..., 0] == 0
-        return mask
-
-
-def _blank_action(height: int, width: int) -> dict[str, Any]:
-    return {
-        "mode": 0, "rotation": 0, "translation": 0, "shape": 0, "color": 0, "button": 1,
-        "click": np.zeros(2, np.int64), "release": np.zeros(2, np.int64),
-    }  # fmt: skip
 
 
 class Expert:
@@ -113,63 +64,8 @@ class Expert:
         return _Labeller(state, rng).run()
 
 
-class _Labeller:
-    """One labelling pass (holds the per-state caches)."""
-
-    def __init__(self, state: ExpertState, rng: np.random.Generator) -> None:
-        self.s = state
-        self.rng = rng
-        self.maps = _Maps(state)
-        self.scene: Scene = state.scene
-        self._snap_cloud: SnapCloud | None = None
-        self._slide_cache: dict[tuple[int, tuple[float, ...], tuple[float, ...]], bool] = {}
-
-    # -- results ---------------------------------------------------------------------------------
-
-    def _empty_mask(self) -> np.ndarray:
-        return np.zeros(self.maps.shape, dtype=bool)
-
-    def terminate(self, reason: str) -> ExpertLabel:
-        h, w = self.maps.shape
-        return ExpertLabel(
-            False, "terminate", _blank_action(h, w), self._empty_mask(), self._empty_mask(), reason
-        )
-
-    def simple(self, mode: Mode, reason: str = "", **fields: Any) -> ExpertLabel:
-        h, w = self.maps.shape
-        action = _blank_action(h, w)
-        action.update(mode=int(mode), **fields)
-        return ExpertLabel(True, mode.name.lower(), action, self._empty_mask(), self._empty_mask(), reason)
-
-    def cursor(self, options: list[_Option], reason: str) -> ExpertLabel:
-        primary = options[int(self.rng.integers(len(options)))]
-        same = [
-            o for o in options if (o.mode, o.button, o.param) == (primary.mode, primary.button, primary.param)
-        ]
-        click_polarity = 1 if primary.button == 1 else -1
-        click_mask = self.maps[click_polarity].mask(sorted({o.click for o in same}))
-        release_mask = self._empty_mask()
-        releases = sorted({o.release for o in same if o.click == primary.click and o.release is not None})
-        if primary.release == _BACKGROUND:
-            release_mask = self.maps.background(-click_polarity)
-        elif releases:
-            release_mask = self.maps[-click_polarity].mask(releases)
-        click_pixels = self.maps[click_polarity].pixels(*primary.click)
-        h, w = self.maps.shape
-        action = _blank_action(h, w)
-        action.update(mode=int(primary.mode), button=primary.button)
-        action["click"] = click_pixels[int(self.rng.integers(len(click_pixels)))].astype(np.int64)
-        if primary.release is not None:
-            if primary.release == _BACKGROUND:
-                release_pixels = np.argwhere(release_mask)
-            else:
-                release_pixels = self.maps[-click_polarity].pixels(*primary.release)
-            action["release"] = release_pixels[int(self.rng.integers(len(release_pixels)))].astype(np.int64)
-        if primary.mode == Mode.ROTATE:
-            action["rotation"] = primary.param
-        elif primary.mode == Mode.TRANSLATE:
-            action["translation"] = primary.param
-        return ExpertLabel(True, primary.mode.name.lower(), action, click_mask, release_mask, reason)
+class _Labeller(Placement):
+    """One labelling pass: the phases of Algorithm 1 over one state (caches live in the bases)."""
 
     # -- the procedure ---------------------------------------------------------------------------
 
@@ -220,9 +116,9 @@ class _Labeller:
         # degrees) the same snap id may lie on the other side.
         shape = self.scene[brick].shape
         attached = {place: own for own, place in self.scene.connections.edges_of(brick).items()}
-        if any(attached.get(place, -1) in _equivalent_snaps(shape, snap) for snap, place in edges):
+        if any(attached.get(place, -1) in equivalent_snaps(shape, snap) for snap, place in edges):
             return self.rotate(brick, desired, connected=True)
-        if not _orientation_ok(shape.class_id, self.scene[brick].pose, desired):
+        if not orientation_ok(shape.class_id, self.scene[brick].pose, desired):
             return self.rotate(brick, desired, connected=False)
         return self.assemble(brick, desired, edges, stats)
 
@@ -302,7 +198,7 @@ class _Labeller:
                     stack.append(nxt)
         return not neighbours <= seen
 
-    def _removal_options(self, brick: int) -> list[_Option]:
+    def _removal_options(self, brick: int) -> list[Option]:
         inst = self.scene[brick]
         shape = inst.shape
         free_by_direction: dict[tuple[float, ...], bool] = {}
@@ -315,7 +211,7 @@ class _Labeller:
                 hit = self.scene.collision.slide_hit(shape, inst.pose, snap.index, ignore=brick)
                 free_by_direction[key] = hit is None
             if free_by_direction[key] and self.maps[int(snap.polarity)].visible(brick, snap.index):
-                options.append(_Option(Mode.DISASSEMBLE, click_button(snap.polarity), (brick, snap.index)))
+                options.append(Option(Mode.DISASSEMBLE, click_button(snap.polarity), (brick, snap.index)))
         return options
 
     def insert(self, goal: Assembly, goal_id: int) -> ExpertLabel:
@@ -359,7 +255,7 @@ class _Labeller:
                     continue
                 if connected and not poses_match(inst.shape.class_id, result.pose, desired):
                     continue  # about a correctly mated snap the rotation must land exactly in place
-                option = _Option(Mode.ROTATE, click_button(snap.polarity), (brick, snap.index), param=index)
+                option = Option(Mode.ROTATE, click_button(snap.polarity), (brick, snap.index), param=index)
                 options.append(option)
                 if self._lattice_moves(result.pose, desired) is not None:
                     on_lattice.append(option)
@@ -373,10 +269,6 @@ class _Labeller:
         if not options:
             return self.terminate(f"brick {brick} cannot be rotated into its target orientation")
         return self.cursor(options, "turn the brick to its target orientation")
-
-    def _visible(self, instance: int, snap: int) -> bool:
-        polarity = int(self.scene[instance].shape.snaps[snap].polarity)
-        return self.maps[polarity].visible(instance, snap)
 
     def _missing_edges(
         self, brick: int, goal_id: int, goal: Assembly, stats: MatchStatistics
@@ -420,7 +312,7 @@ class _Labeller:
         for snap, place in edges:
             if not self._visible(*place):
                 continue
-            for pick in _equivalent_snaps(inst.shape, snap):
+            for pick in equivalent_snaps(inst.shape, snap):
                 if not self._visible(brick, pick):
                     continue
                 if not self._slides_free(brick, inst.pose, pick):
@@ -433,7 +325,7 @@ class _Labeller:
                     and poses_match(inst.shape.class_id, result.pose, desired)
                 ):
                     polarity = int(inst.shape.snaps[pick].polarity)
-                    options.append(_Option(Mode.ASSEMBLE, click_button(polarity), (brick, pick), place))
+                    options.append(Option(Mode.ASSEMBLE, click_button(polarity), (brick, pick), place))
         if options:
             return self.cursor(options, "attach the brick along a missing connection")
         if stuck and not self.scene.connections.edges_of(brick):
@@ -457,190 +349,6 @@ class _Labeller:
 
     # -- planning moves off the connections the target has -----------------------------------------
 
-    def _lattice_moves(self, pose: np.ndarray, desired: np.ndarray) -> int | None:
-        """Fewest translations from pose to the desired position (no obstacles), None off the lattice."""
-        return fewest_moves(self.s.axis_frame.T @ (desired[:3, 3] - pose[:3, 3]))
-
-    def _cloud(self) -> SnapCloud | None:
-        if self.s.camera is None:
-            return None
-        if self._snap_cloud is None:
-            self._snap_cloud = SnapCloud(self.scene, self.s.camera)
-        return self._snap_cloud
-
-    def _lift_options(self, brick: int) -> list[_Option]:
-        """Assemble options releasing on the background: the brick floats above the scene, x and z kept."""
-        shape = self.scene[brick].shape
-        options = []
-        for snap in shape.snaps:
-            if self._visible(brick, snap.index):
-                if edits.pick_and_place(self.scene, (brick, snap.index), None, commit=False).ok:
-                    options.append(
-                        _Option(Mode.ASSEMBLE, click_button(snap.polarity), (brick, snap.index), _BACKGROUND)
-                    )
-        return options
-
-    def _proxy(
-        self,
-        brick: int,
-        desired: np.ndarray,
-        stats: MatchStatistics,
-        places: set[tuple[int, int]],
-    ) -> ExpertLabel | None:
-        """Attach the brick to a visible free snap of a correctly placed brick that puts it on the lattice.
-
-        Among the attachments whose pose lies on the translate lattice of the target, those already in
-        the target orientation come first, then those with the fewest translations left.
-        """
-        inst = self.scene[brick]
-        shape = inst.shape
-        picks = [snap for snap in shape.snaps if self._visible(brick, snap.index)]
-        wanted = {(snap.kind, -int(snap.polarity)) for snap in picks}
-        free: dict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
-        for other in stats.true_positives:
-            taken = self.scene.connections.edges_of(other)
-            for snap in self.scene[other].shape.snaps:
-                key = (snap.kind, int(snap.polarity))
-                if (
-                    key in wanted
-                    and snap.index not in taken
-                    and (other, snap.index) not in places
-                    and self._visible(other, snap.index)
-                ):
-                    free[key].append((other, snap.index))
-        ranked: dict[tuple[int, int], list[_Option]] = defaultdict(list)
-        for pick in picks:
-            for other, place in free[(pick.kind, -int(pick.polarity))]:
-                frame = self.scene[other].pose @ self.scene[other].shape.snaps[place].frame
-                rolls = edits.mating_poses(shape, pick.index, frame, inst.pose)
-                if all(self._lattice_moves(pose, desired) is None for pose in rolls):
-                    continue
-                result = edits.pick_and_place(self.scene, (brick, pick.index), (other, place), commit=False)
-                if not result.ok or result.pose is None:
-                    continue
-                moves = self._lattice_moves(result.pose, desired)
-                if moves is None:
-                    continue
-                turned = 0 if _orientation_ok(shape.class_id, result.pose, desired) else 1
-                if turned and not self._liftable(brick, result.pose, (brick, pick.index), (other, place)):
-                    continue  # it could neither be turned there nor lifted off to be turned
-                ranked[(turned, moves)].append(
-                    _Option(Mode.ASSEMBLE, click_button(pick.polarity), (brick, pick.index), (other, place))
-                )
-        if not ranked:
-            return None
-        return self.cursor(ranked[min(ranked)], "attach the brick where it can be translated into place")
-
-    def _liftable(self, brick: int, pose: np.ndarray, *mated: tuple[int, int]) -> bool:
-        """Whether the brick, attached at pose by the `mated` snaps, would show a snap free to slide off."""
-        cloud = self._cloud()
-        shape = self.scene[brick].shape
-        queries = [(brick, snap.index) for snap in shape.snaps]
-        shown = (
-            cloud.visible(queries, brick, pose, mated=mated) if cloud is not None else [True] * len(queries)
-        )
-        return any(
-            ok and self._slides_free(brick, pose, snap.index)
-            for snap, ok in zip(shape.snaps, shown, strict=True)
-        )
-
-    def _planned_translation(self, brick: int, desired: np.ndarray) -> ExpertLabel | None:
-        """First moves of the shortest feasible translate sequences to the target position.
-
-        Every step must be a legal translate: a visible snap of the brick to click (predicted with the
-        snap-map rasteriser for the states after the first), free to slide off along that snap before
-        and after the move. Plans up to PLAN_SLACK moves longer than the obstacle-free minimum are tried.
-        """
-        inst = self.scene[brick]
-        frame = self.s.axis_frame
-        delta = frame.T @ (desired[:3, 3] - inst.pose[:3, 3])
-        need = fewest_moves(delta)
-        if not need:
-            return None
-        visible = [snap.index for snap in inst.shape.snaps if self._visible(brick, snap.index)]
-        memo: dict[tuple[tuple[int, ...], int], bool] = {}
-        first: dict[int, list[int]] = {}  # translation index -> snaps a click on which moves the brick
-        for length in range(need, need + PLAN_SLACK + 1):
-            options: list[_Option] = []
-            for index, axis, distance, rest in useful_translations(delta, length):
-                if index not in first:
-                    first[index] = [
-                        snap
-                        for snap in visible
-                        if edits.translate(self.scene, brick, snap, axis, distance, frame, commit=False).ok
-                    ]
-                if first[index] and self._reachable(brick, desired, rest, length - 1, memo):
-                    options.extend(
-                        _Option(
-                            Mode.TRANSLATE,
-                            click_button(inst.shape.snaps[snap].polarity),
-                            (brick, snap),
-                            param=index,
-                        )
-                        for snap in first[index]
-                    )
-            if options:
-                return self.cursor(options, "move the brick along a translate plan to its target position")
-        return None
-
-    def _reachable(
-        self,
-        brick: int,
-        desired: np.ndarray,
-        rest: np.ndarray,
-        depth: int,
-        memo: dict[tuple[tuple[int, ...], int], bool],
-    ) -> bool:
-        """Whether `depth` legal translations take the brick from desired - rest to the target position."""
-        units = lattice_units(rest)
-        assert units is not None
-        key = (tuple(units.tolist()), depth)
-        if key in memo:
-            return memo[key]
-        memo[key] = False
-        if depth == 0:
-            memo[key] = not units.any()
-            return memo[key]
-        frame = self.s.axis_frame
-        inst = self.scene[brick]
-        pose = inst.pose.copy()
-        pose[:3, 3] = desired[:3, 3] - frame @ rest
-        clickable = self._clickable_at(brick, pose)
-        if not clickable:
-            return False
-        for _, axis, distance, after in useful_translations(rest, depth):
-            moved = pose.copy()
-            moved[:3, 3] += frame[:, axis] * distance
-            if np.abs(world_bounds(inst.shape, moved)).max() > WORLD_LIMIT:
-                continue
-            if any(self._slides_free(brick, moved, snap) for snap in clickable) and self._reachable(
-                brick, desired, after, depth - 1, memo
-            ):
-                memo[key] = True
-                return True
-        return False
-
-    def _clickable_at(self, brick: int, pose: np.ndarray) -> list[int]:
-        """Snaps of the brick, moved to pose, that would be drawn and are free to slide off there."""
-        shape = self.scene[brick].shape
-        cloud = self._cloud()
-        queries = [(brick, snap.index) for snap in shape.snaps]
-        shown = cloud.visible(queries, brick, pose) if cloud is not None else [True] * len(queries)
-        return [
-            snap.index
-            for snap, ok in zip(shape.snaps, shown, strict=True)
-            if ok and self._slides_free(brick, pose, snap.index)
-        ]
-
-    def _slides_free(self, brick: int, pose: np.ndarray, snap: int) -> bool:
-        shape = self.scene[brick].shape
-        direction = pose[:3, :3] @ shape.snap_axes[snap] * float(shape.snap_polarities[snap])
-        key = (brick, tuple(np.round(pose[:3, 3], 3).tolist()), tuple(np.round(direction, 6).tolist()))
-        if key not in self._slide_cache:
-            hit = self.scene.collision.slide_hit(shape, pose, snap, ignore=brick)
-            self._slide_cache[key] = hit is None
-        return self._slide_cache[key]
-
     def _snap_at(self, instance: int, goal_pose: np.ndarray, goal_snap: int, class_id: int) -> int | None:
         """The current instance's snap lying where goal_snap of the goal brick (posed at goal_pose) lies."""
         shape = self.scene[instance].shape
@@ -654,37 +362,6 @@ class _Labeller:
         )
         return int(close[0]) if len(close) else None
 
-    def translate(self, brick: int, desired: np.ndarray) -> ExpertLabel:
-        """Translations that bring the brick closest to its target position (Manhattan distance)."""
-        inst = self.scene[brick]
-        frame = self.s.axis_frame
-        now = float(np.abs(desired[:3, 3] - inst.pose[:3, 3]).sum())
-        by_distance: dict[float, list[int]] = defaultdict(list)
-        for index in range(NUM_TRANSLATIONS):
-            axis, distance = translation(index)
-            moved = inst.pose[:3, 3] + frame[:, axis] * distance
-            left = round(float(np.abs(desired[:3, 3] - moved).sum()), 6)
-            if left < now - 1e-6:
-                by_distance[left].append(index)
-        visible = [s for s in inst.shape.snaps if self.maps[int(s.polarity)].visible(brick, s.index)]
-        for left in sorted(by_distance):
-            options = []
-            for index in by_distance[left]:
-                axis, distance = translation(index)
-                for snap in visible:
-                    result = edits.translate(
-                        self.scene, brick, snap.index, axis, distance, frame, commit=False
-                    )
-                    if result.ok:
-                        options.append(
-                            _Option(
-                                Mode.TRANSLATE, click_button(snap.polarity), (brick, snap.index), param=index
-                            )
-                        )
-            if options:
-                return self.cursor(options, "move the brick toward its target position")
-        return self.terminate(f"brick {brick} cannot be moved toward its target pose")
-
 
 def _beyond_recovery(stats: MatchStatistics, current: Assembly, reference: Assembly) -> str:
     """Algorithm 1's TERMINATE EARLY test; empty when the expert can still plan."""
@@ -696,22 +373,3 @@ def _beyond_recovery(stats: MatchStatistics, current: Assembly, reference: Assem
     if misplaced and len(current) != len(reference):
         return "a brick is misplaced while the brick counts differ"
     return ""
-
-
-def _equivalent_snaps(shape: BrickShape, snap: int) -> list[int]:
-    """Snaps that play the role of `snap` when the shape sits in a symmetric equivalent of a pose."""
-    target = shape.snaps[snap]
-    found: list[int] = []
-    for sym in shape.symmetry_rotations:
-        position, axis = sym.T @ target.position, sym.T @ target.axis
-        close = (np.abs(shape.snap_positions - position).max(axis=1) < 1e-6) & (
-            np.abs(shape.snap_axes - axis).max(axis=1) < 1e-6
-        )
-        found.extend(int(i) for i in np.flatnonzero(close & (shape.snap_polarities == target.polarity)))
-    return sorted(set(found))
-
-
-def _orientation_ok(class_id: int, pose: np.ndarray, desired: np.ndarray) -> bool:
-    probe = desired.copy()
-    probe[:3, 3] = pose[:3, 3]
-    return poses_match(class_id, pose, probe)
