@@ -11,12 +11,10 @@ from common.bricks.geometry import (
     assemble_shape,
     box_element,
     box_mesh,
-    cells_inside,
     grid_positions,
     make_snaps,
-    prism_element,
-    prism_mesh,
     snap_frames,
+    wedge,
 )
 from common.bricks.rotations import rot_x
 from common.bricks.shape import PLATE_HEIGHT, STUD_PITCH, BrickShape
@@ -44,27 +42,6 @@ def rect(class_id: int, part: str, nx: int, nz: int, plates: int) -> BrickShape:
         [box_mesh(lo, hi)],
         [box_element(lo, hi)],
         snaps,
-    )
-
-
-def wedge(
-    class_id: int,
-    name: str,
-    part: str,
-    description: str,
-    nx: int,
-    nz: int,
-    outline: list[tuple[float, float]],
-) -> BrickShape:
-    """A plate with a convex, non-rectangular outline (wings, cut corners); studs on whole cells only."""
-    cells = cells_inside(outline, nx, nz)
-    snaps = make_snaps(
-        snap_frames((x, 0.0, z) for x, z in cells),
-        snap_frames((x, -PLATE_HEIGHT, z) for x, z in cells),
-    )
-    body = prism_mesh(outline, -PLATE_HEIGHT, 0.0)
-    return assemble_shape(
-        name, class_id, part, description, [body], [prism_element(outline, -PLATE_HEIGHT, 0.0)], snaps
     )
 
 

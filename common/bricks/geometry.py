@@ -10,6 +10,7 @@ import trimesh
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS, rot_x, transform
 from common.bricks.shape import (
     COLLISION_MARGIN,
+    PLATE_HEIGHT,
     STUD_HEIGHT,
     STUD_PITCH,
     STUD_RADIUS,
@@ -176,4 +177,25 @@ def assemble_shape(
         collision=tuple(collision),
         snaps=snaps,
         symmetry=symmetry_set(collision, snaps),
+    )
+
+
+def wedge(
+    class_id: int,
+    name: str,
+    part: str,
+    description: str,
+    nx: int,
+    nz: int,
+    outline: list[tuple[float, float]],
+) -> BrickShape:
+    """A plate with a convex, non-rectangular outline (wings, cut corners); studs on whole cells only."""
+    cells = cells_inside(outline, nx, nz)
+    snaps = make_snaps(
+        snap_frames((x, 0.0, z) for x, z in cells),
+        snap_frames((x, -PLATE_HEIGHT, z) for x, z in cells),
+    )
+    body = prism_mesh(outline, -PLATE_HEIGHT, 0.0)
+    return assemble_shape(
+        name, class_id, part, description, [body], [prism_element(outline, -PLATE_HEIGHT, 0.0)], snaps
     )

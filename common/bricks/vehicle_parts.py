@@ -34,6 +34,7 @@ from common.bricks.geometry import (
     prism_element,
     prism_mesh,
     snap_frames,
+    wedge,
 )
 from common.bricks.rotations import rot_x, rot_z, transform
 from common.bricks.shape import COLLISION_MARGIN, PLATE_HEIGHT, BrickShape, ConvexElement, Polarity, Snap
@@ -356,23 +357,6 @@ _WING_3X8_RIGHT = [(-30.0, -80.0), (-30.0, 80.0), (30.0, 80.0), (30.0, 40.0), (-
 _WING_3X8_LEFT = [(-x, z) for x, z in reversed(_WING_3X8_RIGHT)]
 
 
-def _wedge(
-    class_id: int,
-    name: str,
-    part: str,
-    description: str,
-    nx: int,
-    nz: int,
-    outline: list[tuple[float, float]],
-) -> Callable[[], BrickShape]:
-    def make() -> BrickShape:
-        from common.bricks.catalog import wedge  # lazy: the catalog imports this module
-
-        return wedge(class_id, name, part, description, nx, nz, outline)
-
-    return make
-
-
 def jet_plate(class_id: int) -> BrickShape:
     """Plate 1 x 2 with Jet Engine (3475, now LDraw 3475b): the engine hangs beside the plate on +X."""
     plate = _box((-10.0, -PLATE_HEIGHT, -20.0), (10.0, 0.0, 20.0))
@@ -598,8 +582,8 @@ VEHICLE_FACTORIES: tuple[Callable[[], BrickShape], ...] = (
     lambda: hinge_plate(52),
     lambda: block(53, "panel_1x2x2", "4864", "Panel 1 x 2 x 2", 2, 1, 48.0),
     # wings and tail
-    _wedge(54, "wing_3x8_right", "50304", "Wing 3 x 8 Right", 3, 8, _WING_3X8_RIGHT),
-    _wedge(55, "wing_3x8_left", "50305", "Wing 3 x 8 Left", 3, 8, _WING_3X8_LEFT),
+    lambda: wedge(54, "wing_3x8_right", "50304", "Wing 3 x 8 Right", 3, 8, _WING_3X8_RIGHT),
+    lambda: wedge(55, "wing_3x8_left", "50305", "Wing 3 x 8 Left", 3, 8, _WING_3X8_LEFT),
     lambda: jet_plate(56),
     lambda: wing_cutout(57),
     lambda: tail(58),
