@@ -1,4 +1,4 @@
-"""The `instructionet` command: argparse subcommands, each group in its own module."""
+"""The `instructionet` command: argparse subcommands, each group in its own module of this package."""
 
 from __future__ import annotations
 
@@ -10,50 +10,12 @@ from importlib import metadata
 from common.errors import InstructioNetError
 
 COMMAND_GROUPS: tuple[str, ...] = (
-    "common.cli",
-    "common.data.cli",
-    "common.env.cli",
-    "common.metrics.cli",
+    "common.cli.catalog",
+    "common.cli.data",
+    "common.cli.env",
+    "common.cli.score",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""
-
-
-def add_commands(subparsers: argparse._SubParsersAction) -> None:
-    """The core group: `catalog`."""
-    p = subparsers.add_parser("catalog", help="list every brick shape in the catalog")
-    p.set_defaults(func=_catalog)
-
-
-def _catalog(args: argparse.Namespace) -> int:
-    from common.bricks.catalog import all_shapes
-    from common.bricks.shape import Polarity
-
-    header = ("id", "name", "ldraw", "description", "studs", "anti", "sym")
-    rows = []
-    for s in all_shapes():
-        studs = int((s.snap_polarities == Polarity.STUD).sum())
-        anti = int((s.snap_polarities == Polarity.ANTI_STUD).sum())
-        rows.append(
-            (
-                str(s.class_id),
-                s.name,
-                s.ldraw_part,
-                s.description,
-                str(studs),
-                str(anti),
-                str(len(s.symmetry)),
-            )
-        )
-    widths = [max(len(r[i]) for r in (header, *rows)) for i in range(len(header))]
-    numeric = {0, 4, 5, 6}
-    for row in (header, *rows):
-        cells = [
-            c.rjust(w) if i in numeric else c.ljust(w)
-            for i, (c, w) in enumerate(zip(row, widths, strict=True))
-        ]
-        print("  ".join(cells).rstrip())
-    print(f"{len(rows)} shapes; studs/anti = stud and anti-stud snaps, sym = size of the symmetry set")
-    return 0
 
 
 def _version() -> str:
