@@ -5,44 +5,19 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Sequence
 
-import numpy as np
-
 from common.bricks.geometry import (
     assemble_shape,
     box_element,
     box_mesh,
-    grid_positions,
     make_snaps,
+    rect,
     snap_frames,
     wedge,
 )
 from common.bricks.rotations import rot_x
-from common.bricks.shape import PLATE_HEIGHT, STUD_PITCH, BrickShape
+from common.bricks.shape import BrickShape
 from common.bricks.vehicle_parts import VEHICLE_FACTORIES
 from common.errors import UnknownShapeError
-
-
-def rect(class_id: int, part: str, nx: int, nz: int, plates: int) -> BrickShape:
-    """A plain plate (plates=1) or brick (plates=3), nx studs along X by nz along Z."""
-    kind = "plate" if plates == 1 else "brick"
-    height = plates * PLATE_HEIGHT
-    half = np.array([nx * STUD_PITCH / 2, 0.0, nz * STUD_PITCH / 2])
-    lo, hi = -half - [0, height, 0], half
-    cells = grid_positions(nx, nz)
-    snaps = make_snaps(
-        snap_frames((x, 0.0, z) for x, z in cells),
-        snap_frames((x, -height, z) for x, z in cells),
-    )
-    small, large = sorted((nx, nz))
-    return assemble_shape(
-        f"{kind}_{small}x{large}",
-        class_id,
-        part,
-        f"{kind.capitalize()} {small} x {large}",
-        [box_mesh(lo, hi)],
-        [box_element(lo, hi)],
-        snaps,
-    )
 
 
 def bracket_1x2_1x4(class_id: int) -> BrickShape:

@@ -18,6 +18,7 @@ from common.bricks.shape import (
     ConvexElement,
     Polarity,
     Snap,
+    SnapKind,
     _box_corners,
 )
 
@@ -122,7 +123,7 @@ def snap_frames(
 def make_snaps(studs: Sequence[np.ndarray], anti_studs: Sequence[np.ndarray]) -> tuple[Snap, ...]:
     """Stud snaps first, then anti-studs, numbered in that order."""
     frames = [(Polarity.STUD, f) for f in studs] + [(Polarity.ANTI_STUD, f) for f in anti_studs]
-    return tuple(Snap(i, "stud", pol, f) for i, (pol, f) in enumerate(frames))
+    return tuple(Snap(i, SnapKind.STUD, pol, f) for i, (pol, f) in enumerate(frames))
 
 
 def symmetry_set(collision: Sequence[ConvexElement], snaps: Sequence[Snap]) -> tuple[int, ...]:
@@ -165,7 +166,7 @@ def assemble_shape(
     Args:
         decoration: geometry that is drawn but never collides (pins, caps, hinge fingers).
     """
-    studs = [stud_mesh(s.frame) for s in snaps if s.polarity == Polarity.STUD and s.kind == "stud"]
+    studs = [stud_mesh(s.frame) for s in snaps if s.polarity == Polarity.STUD and s.kind == SnapKind.STUD]
     mesh = trimesh.util.concatenate([*body, *studs, *decoration])
     assert isinstance(mesh, trimesh.Trimesh)
     return BrickShape(
@@ -198,4 +199,27 @@ def wedge(
     body = prism_mesh(outline, -PLATE_HEIGHT, 0.0)
     return assemble_shape(
         name, class_id, part, description, [body], [prism_element(outline, -PLATE_HEIGHT, 0.0)], snaps
+    )
+
+
+def rect(class_id: int, part: str, nx: int, nz: int, plates: int) -> BrickShape:
+    """A plain plate (plates=1) or brick (plates=3), nx studs along X by nz along Z."""
+    kind = "plate" if plates == 1 else "brick"
+    height = plates * PLATE_HEIGHT
+    half = np.array([nx * STUD_PITCH / 2, 0.0, nz * STUD_PITCH / 2])
+    lo, hi = -half - [0, height, 0], half
+    cells = grid_positions(nx, nz)
+    snaps = make_snaps(
+        snap_frames((x, 0.0, z) for x, z in cells),
+        snap_frames((x, -height, z) for x, z in cells),
+    )
+    small, large = sorted((nx, nz))
+    return assemble_shape(
+        f"{kind}_{small}x{large}",
+        class_id,
+        part,
+        f"{kind.capitalize()} {small} x {large}",
+        [box_mesh(lo, hi)],
+        [box_element(lo, hi)],
+        snaps,
     )

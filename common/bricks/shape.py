@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from enum import IntEnum
+from enum import IntEnum, StrEnum
 
 import fcl
 import numpy as np
@@ -24,6 +24,21 @@ COLLISION_MARGIN = 0.5
 """LDU each collision element is shrunk by, so that touching faces are not collisions."""
 
 
+class SnapKind(StrEnum):
+    """What a snap mates with: only snaps of the same kind (and opposite polarity) connect."""
+
+    STUD = "stud"
+    """Studs (+) and anti-studs (-): the ordinary LEGO connection."""
+    WHEEL_PIN = "wheel_pin"
+    """The sideways pins of the axle plate 4600 (+) and the hub of a wheel (-)."""
+    TIRE = "tire"
+    """The rim of a wheel (+) and the bore of a tyre (-); the tyre slides off outwards."""
+    HINGE = "hinge"
+    """The finger hinge of 4315 (+) and the canopy 2483 (-), released forwards."""
+    ROTOR_PIN = "rotor_pin"
+    """The vertical pin of tile 2460 (+) and the propeller hub 2479 (-)."""
+
+
 class Polarity(IntEnum):
     """Snap polarity: studs are male (+), anti-studs (holes, tubes) are female (-)."""
 
@@ -41,7 +56,7 @@ class Snap:
     """
 
     index: int
-    kind: str
+    kind: SnapKind
     polarity: Polarity
     frame: np.ndarray
 

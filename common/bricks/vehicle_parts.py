@@ -5,12 +5,9 @@ boxes, octagonal prisms and side-profile prisms, low-poly on purpose. The conven
 (`common.bricks.shape`): +Y up, LDU, collision elements shrunk by 0.5 LDU, studs (+) and anti-studs (-)
 with their insertion axis along the frame's +Y, pointing out of the stud's brick and into the other one.
 
-Snap kinds beyond ``"stud"`` (a connection needs the same kind and opposite polarities):
-
-- ``"wheel_pin"``: the sideways pins of the axle plate 4600 (+) and the hub of a wheel (-).
-- ``"tire"``: the rim of a wheel (+) and the bore of a tyre (-); the tyre slides off outwards.
-- ``"hinge"``: the finger hinge of 4315 (+) and the canopy 2483 (-), released forwards.
-- ``"rotor_pin"``: the vertical pin of tile 2460 (+) and the propeller hub 2479 (-).
+Snap kinds beyond studs are `common.bricks.shape.SnapKind` members: ``WHEEL_PIN`` (axle plate pins and
+wheel hubs), ``TIRE`` (wheel rims and tyre bores), ``HINGE`` (hinge plate 4315 and canopy 2483) and
+``ROTOR_PIN`` (tile 2460 and propeller 2479); a connection needs the same kind and opposite polarities.
 
 Wheel-like parts keep LDraw's convention of an axis along local Z through the origin, so exported files
 show them the right way round; the other parts keep the catalog's "origin at the centre of the top
@@ -33,19 +30,29 @@ from common.bricks.geometry import (
     grid_positions,
     prism_element,
     prism_mesh,
+    rect,
     snap_frames,
     wedge,
 )
 from common.bricks.rotations import rot_x, rot_z, transform
-from common.bricks.shape import COLLISION_MARGIN, PLATE_HEIGHT, BrickShape, ConvexElement, Polarity, Snap
+from common.bricks.shape import (
+    COLLISION_MARGIN,
+    PLATE_HEIGHT,
+    BrickShape,
+    ConvexElement,
+    Polarity,
+    Snap,
+    SnapKind,
+)
 
-STUD = "stud"
-WHEEL_PIN = "wheel_pin"
-TIRE = "tire"
-HINGE = "hinge"
-ROTOR_PIN = "rotor_pin"
-SNAP_KINDS: tuple[str, ...] = (STUD, WHEEL_PIN, TIRE, HINGE, ROTOR_PIN)
-"""Every snap kind a vehicle part uses."""
+# Short names for the kinds, used throughout this module and by the vehicle generator.
+STUD, WHEEL_PIN, TIRE, HINGE, ROTOR_PIN = (
+    SnapKind.STUD,
+    SnapKind.WHEEL_PIN,
+    SnapKind.TIRE,
+    SnapKind.HINGE,
+    SnapKind.ROTOR_PIN,
+)
 
 SIDES = 8
 """Sections of every round part (octagons with flats facing the axes, so quarter turns are symmetries)."""
@@ -57,7 +64,7 @@ AXIS_NEG_X = rot_z(1)
 AXIS_POS_Z = rot_x(1)
 AXIS_NEG_Z = rot_x(-1)
 
-_Entry = tuple[str, Polarity, np.ndarray]
+_Entry = tuple[SnapKind, Polarity, np.ndarray]
 
 
 # ------------------------------------------------------------------------------------ builders
@@ -73,7 +80,7 @@ def _snaps(entries: Sequence[_Entry]) -> tuple[Snap, ...]:
     return tuple(Snap(n, entries[i][0], entries[i][1], entries[i][2]) for n, i in enumerate(order))
 
 
-def _grid(kind: str, polarity: Polarity, cells: Sequence[tuple[float, float]], y: float) -> list[_Entry]:
+def _grid(kind: SnapKind, polarity: Polarity, cells: Sequence[tuple[float, float]], y: float) -> list[_Entry]:
     return [(kind, polarity, f) for f in snap_frames((x, y, z) for x, z in cells)]
 
 
@@ -180,12 +187,7 @@ def _box(lo: Sequence[float], hi: Sequence[float]) -> tuple[trimesh.Trimesh, Con
 
 
 def _rect(class_id: int, part: str, nx: int, nz: int, plates: int) -> Callable[[], BrickShape]:
-    def make() -> BrickShape:
-        from common.bricks.catalog import rect  # lazy: the catalog imports this module
-
-        return rect(class_id, part, nx, nz, plates)
-
-    return make
+    return lambda: rect(class_id, part, nx, nz, plates)
 
 
 # ------------------------------------------------------------------------------------ wheels

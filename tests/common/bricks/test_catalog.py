@@ -23,6 +23,7 @@ from common.bricks.shape import (
     STUD_PITCH,
     BrickShape,
     Polarity,
+    SnapKind,
 )
 from common.errors import InstructioNetError, UnknownShapeError
 
@@ -211,7 +212,7 @@ def test_stud_snaps_on_the_half_pitch_grid(name: str) -> None:
     # Every shape, later ones included: studs and anti-studs sit on the 10-LDU half-pitch grid across
     # their axis, and on plate quarters (4 LDU) along a vertical axis (side studs: 2 LDU, see above).
     for snap in shape_by_name(name).snaps:
-        if snap.kind != "stud":
+        if snap.kind != SnapKind.STUD:
             continue
         x, y, z = snap.position.tolist()
         if abs(snap.axis[1]) > 0.999:
@@ -226,7 +227,7 @@ def test_snap_frames_are_unit_axis_aligned(name: str) -> None:
     shape = shape_by_name(name)
     for i, snap in enumerate(shape.snaps):
         assert snap.index == i
-        assert snap.kind == "stud" or name not in NAMES
+        assert snap.kind == SnapKind.STUD or name not in NAMES
         r = snap.frame[:3, :3]
         assert np.array_equal(r @ r.T, np.eye(3))
         assert np.isclose(np.linalg.det(r), 1.0)

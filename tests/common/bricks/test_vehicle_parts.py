@@ -5,13 +5,12 @@ import pytest
 
 from common.bricks.catalog import all_shapes, catalog, shape_by_id, shape_by_ldraw, shape_by_name
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS, rot_y
-from common.bricks.shape import COLLISION_MARGIN, PLATE_HEIGHT, STUD_HEIGHT, BrickShape, Polarity
+from common.bricks.shape import COLLISION_MARGIN, PLATE_HEIGHT, STUD_HEIGHT, BrickShape, Polarity, SnapKind
 from common.bricks.vehicle_parts import (
     AXLE_PIN_X,
     HEADLIGHT_STUD_Y,
     HINGE,
     ROTOR_PIN,
-    SNAP_KINDS,
     STUD,
     TIRE,
     VEHICLE_FACTORIES,
@@ -141,7 +140,7 @@ def test_snap_frames(name: str) -> None:
     assert shape.snaps
     for i, snap in enumerate(shape.snaps):
         assert snap.index == i
-        assert snap.kind in SNAP_KINDS
+        assert isinstance(snap.kind, SnapKind)
         r = snap.frame[:3, :3]
         assert np.allclose(r @ r.T, np.eye(3)) and np.isclose(np.linalg.det(r), 1.0)
         assert np.array_equal(snap.frame[3], [0, 0, 0, 1])
