@@ -6,18 +6,23 @@ import statistics
 from collections.abc import Sequence
 
 from bench.common import parse_args, pin_cores, report
-from common.data.dataset import DATASETS
+from common.data.registry import DATASETS
 from common.env.break_and_make import BreakAndMakeEnv
 from common.expert.expert import Expert
-from common.expert.rollout import rollout
+from common.rollout.episode import rollout
+from common.rollout.policy import ExpertPolicy
 
 
 def label_ms(dataset: str, episodes: int) -> float:
     """Median ms of Expert.label over every state of `episodes` expert rollouts (one process)."""
     env = BreakAndMakeEnv(dataset=dataset, split="test", max_steps=2048)
     expert = Expert()
-    rollout(env, 10**5 % env.scenes.count("test"), expert=expert)  # warm-up: caches and shader compile
-    timings = [t for i in range(episodes) for t in rollout(env, i, expert=expert).label_seconds]
+    policy = ExpertPolicy()
+    warm_up = 10**5 % env.scenes.count("test")
+    rollout(env, policy, seed=warm_up, index=warm_up, expert=expert)  # caches and shader compile
+    timings = [
+        t for i in range(episodes) for t in rollout(env, policy, seed=i, index=i, expert=expert).label_seconds
+    ]
     env.close()
     return 1000 * statistics.median(timings)
 

@@ -9,9 +9,10 @@ from collections.abc import Sequence
 from functools import partial
 
 from bench.common import parse_args, report
-from common.data.dataset import DATASETS
+from common.data.registry import DATASETS
 from common.env.break_and_make import BreakAndMakeEnv
-from common.expert.rollout import Episode, rollout
+from common.rollout.episode import Episode, rollout
+from common.rollout.policy import ExpertPolicy, Mixture, Policy, RandomPolicy
 
 FULL = {"rc-2": 1000, "rc-4": 1000, "rc-8": 1000, "rc-v": 200}
 QUICK = {"rc-2": 40, "rc-4": 40, "rc-8": 30, "rc-v": 10}
@@ -20,8 +21,11 @@ RANDOM_SHARE = 0.25
 
 def _run(dataset: str, random_share: float, indices: Sequence[int]) -> list[Episode]:
     env = BreakAndMakeEnv(dataset=dataset, split="test", max_steps=2048 if dataset == "rc-v" else 512)
+    policy: Policy = ExpertPolicy()
+    if random_share:
+        policy = Mixture(1.0 - random_share, RandomPolicy(env.action_space))
     try:
-        return [rollout(env, i, seed=0, random_share=random_share) for i in indices]
+        return [rollout(env, policy, seed=i, index=i) for i in indices]
     finally:
         env.close()
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from bench.common import median_rate, parse_args, pin_cores, report
-from common.data.dataset import generate_scene, generator_for
+from common.data.registry import generate_scene, generator_for
 
 DATASETS = ("rc-8", "rc-4", "rc-2")
 

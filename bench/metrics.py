@@ -10,7 +10,7 @@ import numpy as np
 
 from bench.common import parse_args, pin_cores, report
 from common.bricks.rotations import rot_y, transform
-from common.data.dataset import generate_scene, generator_for
+from common.data.registry import generate_scene, generator_for
 from common.metrics.scores import score
 from common.scene.assembly import Assembly
 

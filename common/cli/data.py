@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from common.data.dataset import Dataset
+    from common.data.reader import Dataset
 
 DEMO_SPLITS = {"train": 64, "test": 16}
 DEMO_EXPORTS = 4
@@ -64,7 +64,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _make(args: argparse.Namespace) -> int:
-    from common.data.dataset import Dataset, write_dataset
+    from common.data.reader import Dataset
+    from common.data.writer import write_dataset
 
     splits = {s: n for s, n in (("train", args.train), ("test", args.test), ("val", args.val)) if n}
     start = time.perf_counter()
@@ -93,7 +94,7 @@ def _print_made(ds: Dataset, seconds: float) -> None:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from common.data.dataset import Dataset
+    from common.data.reader import Dataset
 
     ds = Dataset.open(args.dataset)
     summary = ds.summary()
@@ -105,7 +106,8 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _export_scenes(ds_path: Path, split: str, start: int, count: int, out: Path, fmt: str) -> list[Path]:
-    from common.data.dataset import Dataset, member_name
+    from common.data.layout import member_name
+    from common.data.reader import Dataset
     from common.errors import DatasetError
     from common.scene.ldraw import write_scene
 
@@ -135,7 +137,7 @@ def _show(args: argparse.Namespace) -> int:
     import numpy as np
     from PIL import Image
 
-    from common.data.dataset import generate_scene, generator_for
+    from common.data.registry import generate_scene, generator_for
     from common.errors import DatasetError
     from common.render.camera import Camera
     from common.render.renderer import render_view
@@ -158,7 +160,8 @@ def _show(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     from common.bricks.colors import color
-    from common.data.dataset import Dataset, write_dataset
+    from common.data.reader import Dataset
+    from common.data.writer import write_dataset
     from common.scene.ldraw import read_scene
 
     start = time.perf_counter()

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
-from common.data.dataset import DATASETS, Dataset, generate_scene, generator_for, split_id
+from common.data.reader import Dataset
+from common.data.registry import DATASETS, generate_scene, generator_for, split_id
 from common.errors import DatasetError
 from common.scene.scene import Scene
 

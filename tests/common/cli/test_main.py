@@ -61,7 +61,7 @@ def test_data_make_info_export(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_unknown_dataset_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["data", "make", "rc-9", "--train", "1", "--out", str(tmp_path)]) == 2
     captured = capsys.readouterr()
-    from common.data.dataset import DATASETS
+    from common.data.registry import DATASETS
 
     assert captured.err.strip() == f"error: unknown dataset 'rc-9'; known datasets: {', '.join(DATASETS)}"
     assert "Traceback" not in captured.err

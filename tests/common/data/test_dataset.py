@@ -9,16 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from common.data.dataset import (
-    DATASETS,
-    FORMAT_VERSION,
-    Dataset,
-    generate_scene,
-    generator_for,
-    member_name,
-    scene_rng,
-    write_dataset,
-)
+from common.data.layout import FORMAT_VERSION, member_name
+from common.data.reader import Dataset
+from common.data.registry import DATASETS, generate_scene, generator_for, scene_rng
+from common.data.writer import write_dataset
 from common.errors import DatasetError
 from common.scene.ldraw import scene_to_text
 
@@ -205,24 +199,55 @@ def test_bad_index(made: Path, index: int) -> None:
         Dataset.open(made).scene_text("test", index)
 
 
-def test_missing_shard(tmp_path: Path, made: Path) -> None:
+def test_missing_shard_fails_at_open(tmp_path: Path, made: Path) -> None:
     path = _copy(made, tmp_path / "c")
-    (path.parent / "rc-4" / "train-000001.tar").unlink()
-    ds = Dataset.open(path)
-    assert ds.scene_text("train", 4)  # other shards still readable
-    with pytest.raises(DatasetError, match=r"train-000001\.tar: shard missing"):
-        ds.scene_text("train", 5)
-    with pytest.raises(DatasetError, match="shard missing"):
-        list(ds.iter_texts("train"))
-    with pytest.raises(DatasetError, match="shard missing"):
-        ds.verify()
+    shard = path.parent / "rc-4" / "train-000001.tar"
+    shard.unlink()
+    with pytest.raises(DatasetError, match=rf"{shard}: shard missing"):
+        Dataset.open(path)
+    shard.mkdir()
+    with pytest.raises(DatasetError, match=rf"{shard}: shard is not a file"):
+        Dataset.open(path)
 
 
-def test_corrupt_tar(tmp_path: Path, made: Path) -> None:
+def test_truncated_shard_fails_at_open(tmp_path: Path, made: Path) -> None:
     path = _copy(made, tmp_path / "c")
     shard = path.parent / "rc-4" / "test-000000.tar"
-    shard.write_bytes(b"this is not a tar file" * 100)
-    ds = Dataset.open(path)
+    size = shard.stat().st_size
+    shard.write_bytes(shard.read_bytes()[:1536])  # the first member and a half
+    with pytest.raises(DatasetError, match=rf"{shard}: shard is 1536 bytes, the dataset JSON says {size} "):
+        Dataset.open(path)
+
+
+def test_shard_of_the_wrong_size_fails_at_open(tmp_path: Path, made: Path) -> None:
+    path = _copy(made, tmp_path / "c")
+    shard = path.parent / "rc-4" / "train-000002.tar"
+    shard.write_bytes(shard.read_bytes() + bytes(tarfile.RECORDSIZE))  # whole records, still a tar
+    with pytest.raises(
+        DatasetError, match=r"train-000002\.tar: shard is 20480 bytes, .*\(not the shard that was written\)"
+    ):
+        Dataset.open(path)
+
+
+def test_json_without_sizes_gets_the_structural_check(tmp_path: Path, made: Path) -> None:
+    path = _copy(made, tmp_path / "c")
+    doc = json.loads(path.read_text())
+    for split in doc["splits"].values():
+        for entry in split["shards"]:
+            del entry["bytes"]
+    path.write_text(json.dumps(doc))
+    assert Dataset.open(path).scene_text("test", 4)
+    shard = path.parent / "rc-4" / "test-000000.tar"
+    shard.write_bytes(shard.read_bytes()[:-100])
+    with pytest.raises(DatasetError, match=rf"{shard}: .* not a whole tar file .*: truncated"):
+        Dataset.open(path)
+
+
+def test_corrupt_tar_of_the_right_size(tmp_path: Path, made: Path) -> None:
+    path = _copy(made, tmp_path / "c")
+    shard = path.parent / "rc-4" / "test-000000.tar"
+    shard.write_bytes(b"x" * shard.stat().st_size)
+    ds = Dataset.open(path)  # sizes match: only reading finds the damage
     with pytest.raises(DatasetError, match=r"test-000000\.tar: corrupt shard"):
         ds.scene_text("test", 0)
     with pytest.raises(DatasetError, match="corrupt shard"):
@@ -231,16 +256,14 @@ def test_corrupt_tar(tmp_path: Path, made: Path) -> None:
         ds.verify()
 
 
-def test_truncated_and_wrong_members(tmp_path: Path, made: Path) -> None:
+def test_wrong_members(tmp_path: Path, made: Path) -> None:
     path = _copy(made, tmp_path / "c")
     shard = path.parent / "rc-4" / "test-000000.tar"
-    data = shard.read_bytes()
-    shard.write_bytes(data[:1536])  # the first member and a half
-    with pytest.raises(DatasetError, match=str(shard.name)):
-        Dataset.open(path).scene_text("test", 4)
-    # A valid tar whose members are not this dataset's scenes.
+    size = shard.stat().st_size
+    # A valid tar (of the same size: tar files are whole 10 KiB records) whose members are not scenes.
     with tarfile.open(shard, "w") as tar:
         tar.add(path, arcname="other.json")
+    assert shard.stat().st_size == size
     with pytest.raises(DatasetError, match="expected the file 'rc-4_test_00000000.mpd'"):
         Dataset.open(path).scene("test", 0)
 

@@ -11,7 +11,8 @@ from common.bricks.catalog import shape_by_name
 from common.bricks.shape import Polarity
 from common.bricks.vehicle_parts import STUD, WHEEL_PIN
 from common.cli import main
-from common.data.dataset import DATASETS, Dataset, generate_scene, generator_for
+from common.data.reader import Dataset
+from common.data.registry import DATASETS, generate_scene, generator_for
 from common.data.tiler import FILL_PARTS, greedy_layout, layer_steps, part_for
 from common.data.vehicles import (
     VEHICLE_COLORS,
