@@ -1,7 +1,8 @@
 """RC-Vehicles: LTRON's scripted vehicle grammar (``rc_vehicles.py``) over the parametric catalog.
 
 A vehicle is built bottom-up in a construction frame (front towards -Z, X across, cells of 20 LDU,
-layers of 8 LDU) and turned at the end so that it faces +X and stands on the ground (y >= 0):
+layers of 8 LDU) and re-posed at the end so that the chassis plate (instance 1) is at the identity
+pose, which turns the front to +X (the wheels hang below y = 0):
 
 1. chassis: a 2-wide plate, 4..12 long, with two axle plates (4600) underneath, wheels (4624 or 6014)
    on their side pins and tyres (3641, 4084 or 6015) on the wheels;
@@ -98,10 +99,6 @@ VEHICLE_COLORS: tuple[int, ...] = tuple(
     sorted({*RCV_BODY_COLORS, *RCV_WHEEL_COLORS, *RCV_TIRE_COLORS, *RCV_LIGHT_COLORS, *RCV_WINDSHIELD_COLORS})
 )
 """Every LDraw colour a vehicle may use."""
-
-OUTPUT_YAW = rot_y(-1)
-"""LTRON's output rotation: the front (-Z while building) ends up facing +X."""
-
 
 @dataclass(frozen=True)
 class VehicleConfig:
@@ -655,11 +652,16 @@ def _vehicle(b: _Builder, cfg: VehicleConfig) -> None:
 
 
 def _finished(b: _Builder) -> Scene:
-    """The built scene turned to face +X and lifted onto the ground (lowest point in [0, 8) LDU)."""
-    bounds = b.scene.bounds()
-    assert bounds is not None
-    lift = PLATE_HEIGHT * math.ceil(-float(bounds[0, 1]) / PLATE_HEIGHT)
-    move = transform(OUTPUT_YAW, np.array([0.0, lift, 0.0]))
+    """The built scene re-posed rigidly by the inverse of the chassis plate's pose (instance 1).
+
+    The chassis plate then sits at the identity, where every dataset's first brick sits (and where a
+    rebuild starts); since the plate lies along the construction frame's Z, this also turns the front
+    to +X, like LTRON's output yaw. Lattice poses stay lattice poses: the move is a quarter-turn yaw
+    and the chassis plate's own lattice offset.
+    """
+    chassis = b.scene[1].pose
+    rotation = chassis[:3, :3].T
+    move = transform(rotation, -rotation @ chassis[:3, 3])
     out = Scene()
     for inst in b.scene.instances():
         out.add(inst.shape, inst.color, move @ inst.pose, inst.id, check_collision=False)

@@ -87,17 +87,23 @@ def test_no_interpenetration_and_one_component(vehicles: list[tuple[Scene, float
         assert len(scene.components()) == 1
 
 
-def test_on_the_ground_facing_x(vehicles: list[tuple[Scene, float, float]]) -> None:
+def test_chassis_at_the_identity_facing_x(vehicles: list[tuple[Scene, float, float]]) -> None:
+    fill = {*FILL_PARTS[1], *FILL_PARTS[3]}
     for scene in _scenes(vehicles):
-        bounds = scene.bounds()
-        assert bounds is not None
-        assert 0.0 <= bounds[0, 1] < 8.0
-        # Axles run across the vehicle: after LTRON's output yaw the wheel pins point along +-Z.
+        chassis = scene[1]
+        assert chassis.shape.name.startswith("plate_2x") and np.array_equal(chassis.pose, np.eye(4))
+        # Axles run across the vehicle, under the chassis: the front faces +X, the wheel pins +-Z.
         axles = [i for i in scene.instances() if i.shape.name == "axle_plate_2x2"]
         assert len(axles) == 2
         for axle in axles:
+            assert axle.pose[1, 3] < 0.0
             pins = [s for s in axle.shape.snaps if s.kind == WHEEL_PIN]
             assert all(abs((axle.pose[:3, :3] @ s.axis)[2]) == 1.0 for s in pins)
+        # The re-posing kept the body on the lattice: upright fill parts on 10-LDU cells and plate layers.
+        for inst in scene.instances():
+            if inst.shape.name in fill and inst.pose[1, 1] == 1.0:
+                x, y, z = inst.pose[:3, 3]
+                assert x % 10 == 0 and z % 10 == 0 and y % 8 == 0, (inst.shape.name, x, y, z)
 
 
 def test_reverse_insertion_order_disassembly_obeys_the_motion_rule(
