@@ -13,16 +13,7 @@ from bench.common import parse_args, pin_cores, report
 from common.bricks.catalog import shape_by_name
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.cursor import click_button, snap_pixels
-from common.env.spaces import Mode, translation_index
-
-
-def _action(mode: Mode, **fields: Any) -> dict[str, Any]:
-    action: dict[str, Any] = {
-        "mode": int(mode), "rotation": 0, "translation": 0, "shape": 0, "color": 0, "button": 1,
-        "click": np.zeros(2, np.int64), "release": np.zeros(2, np.int64),
-    }  # fmt: skip
-    action.update(fields)
-    return action
+from common.env.spaces import Mode, blank_action, translation_index
 
 
 def _removal(env: BreakAndMakeEnv, obs: dict[str, Any]) -> dict[str, Any] | None:
@@ -35,7 +26,7 @@ def _removal(env: BreakAndMakeEnv, obs: dict[str, Any]) -> dict[str, Any] | None
             key = "pos_snaps" if click_button(snap.polarity) else "neg_snaps"
             pixels = snap_pixels(obs[key], inst.id, snap.index)
             if len(pixels):
-                return _action(Mode.DISASSEMBLE, button=click_button(snap.polarity), click=pixels[0])
+                return blank_action(Mode.DISASSEMBLE, button=click_button(snap.polarity), click=pixels[0])
     return None
 
 
@@ -58,20 +49,20 @@ def scripted_actions(
         if action is None:
             break
         obs = yield action
-        obs = yield _action(Mode.PUSH)
-    obs = yield _action(Mode.PHASE)
+        obs = yield blank_action(Mode.PUSH)
+    obs = yield blank_action(Mode.PHASE)
     plate = shape_by_name("plate_2x4").class_id
     up, down = translation_index(1, 24.0), translation_index(1, -24.0)
-    obs = yield _action(Mode.INSERT, shape=plate, color=0)  # the base, at the origin
+    obs = yield blank_action(Mode.INSERT, shape=plate, color=0)  # the base, at the origin
     while True:
-        obs = yield _action(Mode.INSERT, shape=plate, color=1)
+        obs = yield blank_action(Mode.INSERT, shape=plate, color=1)
         click, release = _visible(obs, 2, stud=False), _visible(obs, 1, stud=True)
-        obs = yield _action(Mode.ASSEMBLE, button=0, click=click, release=release)
+        obs = yield blank_action(Mode.ASSEMBLE, button=0, click=click, release=release)
         for move in (up, down):
-            obs = yield _action(
+            obs = yield blank_action(
                 Mode.TRANSLATE, button=0, click=_visible(obs, 2, stud=False), translation=move
             )
-        obs = yield _action(Mode.DISASSEMBLE, button=0, click=_visible(obs, 2, stud=False))
+        obs = yield blank_action(Mode.DISASSEMBLE, button=0, click=_visible(obs, 2, stud=False))
 
 
 def run_scripted(env: BreakAndMakeEnv, steps: int, seed: int) -> tuple[float, float]:

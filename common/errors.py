@@ -34,3 +34,11 @@ class LDrawError(InstructioNetError, ValueError):
 
 class DatasetError(InstructioNetError, ValueError):
     """A missing, corrupt or inconsistent dataset file."""
+
+
+class EnvUsageError(InstructioNetError, RuntimeError):
+    """An env called out of order: step() before reset(), or after the episode terminated or truncated."""
+
+
+class EnvOptionError(InstructioNetError, ValueError):
+    """A reset option the env does not know, or one of the wrong type."""

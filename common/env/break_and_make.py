@@ -13,12 +13,19 @@ from common.env import spaces as S
 from common.env.config import EnvConfig
 from common.env.instructions import InstructionStack
 from common.env.scenes import open_scenes
+from common.env.state import EnvState
+from common.errors import EnvOptionError, EnvUsageError
+from common.metrics.scores import Scores, score
 from common.metrics.statistics import match_statistics
 from common.render.camera import Camera
-from common.render.renderer import Renderer, RenderOutput, render_view
+from common.render.protocol import RenderOutput, SceneRenderer
+from common.render.renderer import Renderer, render_view
 from common.scene import edits
 from common.scene.assembly import Assembly
 from common.scene.scene import Scene
+
+RESET_OPTIONS = ("index", "scene")
+"""reset(options=...) keys: `index` (int) picks scene i of the split; `scene` (a Scene) starts from a copy."""
 
 
 class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
@@ -55,10 +62,13 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
 
     ## Episode End
     Terminated by DONE. Truncated at `max_steps`, after `max_steps_without_instruction` steps
-    without push or pop, or `max_steps_unchanged` steps without a scene change (options).
+    without push or pop, or `max_steps_unchanged` steps without a scene change (options). The last
+    step's info has `scores` (F1b, F1e, F1a, AED of `prediction()`, which is empty when the make
+    phase was never reached); stepping on without reset() raises EnvUsageError.
 
     ## Arguments
-    The fields of `common.env.config.EnvConfig`, as keyword arguments.
+    The fields of `common.env.config.EnvConfig`, as keyword arguments; `renderer` replaces the EGL
+    renderer with any `common.render.protocol.SceneRenderer` of the image size (tests use a fake).
 
     ## Version History
     - v0: first version.
@@ -66,7 +76,9 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, render_mode: str | None = None, **options: Any) -> None:
+    def __init__(
+        self, render_mode: str | None = None, renderer: SceneRenderer | None = None, **options: Any
+    ) -> None:
         self.config = EnvConfig(**options)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -87,7 +99,14 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
             max_edges=self.config.max_edges,
             max_class_id=self.max_class_id,
         )
-        self.renderer = Renderer(size, size, occlude_snaps=self.config.occlude_snaps)
+        if renderer is not None and (renderer.width, renderer.height) != (size, size):
+            raise ValueError(
+                f"renderer draws {renderer.width}x{renderer.height}, the env needs {size}x{size}"
+            )
+        self._owns_renderer = renderer is None
+        self.renderer: SceneRenderer = renderer or Renderer(
+            size, size, occlude_snaps=self.config.occlude_snaps
+        )
         self.scene = Scene()
         self.stack = InstructionStack()
         self.phase = S.Phase.BREAK
@@ -99,6 +118,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         self._frame: RenderOutput | None = None
         self._steps = self._since_instruction = self._unchanged = 0
         self._error = 0
+        self._ended = False
         self.scene_index = -1
 
     # -- gymnasium API -------------------------------------------------------------------------
@@ -113,13 +133,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
                 a given scene instead (e.g. one read from an LDraw file; scene_index is then -1).
         """
         super().reset(seed=seed)
-        options = options or {}
-        if "scene" in options:
-            self.scene, index = options["scene"].copy(), -1
-        else:
-            count = self.scenes.count(self.config.split)
-            index = int(options.get("index", self.np_random.integers(count)))
-            self.scene = self.scenes.scene(self.config.split, index)
+        self.scene, index = self._start_scene(options)
         self.scene_index = index
         self.initial_assembly = self.scene.assembly()
         self.recolor = None
@@ -132,25 +146,34 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         self.camera = self._jiggle()
         self._steps = self._since_instruction = self._unchanged = 0
         self._error = 0
+        self._ended = False
         self._frame = self.renderer.render(self.scene, self.camera)
         self.stack.clear()
         self.stack.push(self._frame.image, self.initial_assembly)
-        info = {"scene_index": index, "ok": True, "code": "reset", "reason": "", "mode": None}
+        info = {"scene_index": index, "ok": True, "code": S.Code.RESET, "reason": "", "mode": None}
         return self._observation(), info
 
     def step(self, action: dict[str, Any]) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
-        """Apply one primitive; a failed or malformed action changes nothing and says why in info."""
+        """Apply one primitive; a failed or malformed action changes nothing and says why in info.
+
+        The step that ends the episode (terminated or truncated) adds `info["scores"]`: the paper's
+        metrics of the final prediction (see `scores`). Stepping again before reset() raises
+        EnvUsageError.
+        """
+        self._current_frame()  # raises before the first reset
+        if self._ended:
+            raise EnvUsageError("the episode has ended (terminated or truncated): call reset() first")
         version = self.scene.version
-        mode_name: str | None = None
+        mode: S.Mode | None = None
         try:
-            mode = S.Mode(int(action["mode"]))
-            mode_name = mode.name.lower()
+            mode = S.action_mode(action)
             result = self._apply(mode, action)
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            result = edits.EditResult(False, "bad_action", f"malformed action: {exc!r}")
+        except S.BadAction as exc:
+            result = edits.EditResult(False, S.Code.BAD_ACTION, str(exc))
+        mode_name = mode.name.lower() if mode is not None else None
         self._steps += 1
-        terminated = result.ok and mode_name == "done"
-        if result.ok and mode_name in ("push", "pop"):
+        terminated = result.ok and mode == S.Mode.DONE
+        if result.ok and mode in (S.Mode.PUSH, S.Mode.POP):
             self._since_instruction = 0
         else:
             self._since_instruction += 1
@@ -160,9 +183,9 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         self._frame = self.renderer.render(self.scene, self.camera)
         reward = self._reward() if self.scene.version != version else 0.0
         truncated = not terminated and self._truncated()
-        info = {
+        info: dict[str, Any] = {
             "ok": result.ok,
-            "code": result.code,
+            "code": S.Code(result.code),
             "reason": result.reason,
             "mode": mode_name,
             "phase": int(self.phase),
@@ -170,7 +193,41 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
             "steps": self._steps,
             "scene_index": self.scene_index,
         }
+        if terminated or truncated:
+            self._ended = True
+            info["scores"] = self.scores().as_dict()
         return self._observation(), reward, terminated, truncated, info
+
+    def state(self) -> EnvState:
+        """The public snapshot of the env after reset() or step() (what the expert reads)."""
+        frame = self._current_frame()
+        return EnvState(
+            scene=self.scene,
+            stack=tuple(self.stack.assemblies()),
+            target=self.target_assembly,
+            initial=self.initial_assembly,
+            phase=S.Phase(self.phase),
+            pos_snaps=frame.pos_snaps,
+            neg_snaps=frame.neg_snaps,
+            camera=self.camera,
+            colors=self.colors,
+            recolor=self.recolor,
+            steps=self._steps,
+            scene_index=self.scene_index,
+            ended=self._ended,
+        )
+
+    def prediction(self) -> Assembly:
+        """What the episode has built: the scene in the make phase, the empty assembly before it (LTRON).
+
+        An episode that never reached the make phase built nothing, however intact the model it was
+        shown still is, so DONE in the break phase scores as an empty rebuild.
+        """
+        return self.scene.assembly() if self.phase == S.Phase.MAKE else Assembly.empty()
+
+    def scores(self) -> Scores:
+        """F1b, F1e, F1a and AED of `prediction` against the target: the one place episodes are scored."""
+        return score(self.prediction(), self.target_assembly)
 
     def render(self) -> np.ndarray | None:
         """A 512 x 512 view of the current scene for people (render_mode="rgb_array")."""
@@ -179,25 +236,27 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         return render_view(self.scene, self.camera, size=512)
 
     def close(self) -> None:
-        """Release the renderer."""
-        self.renderer.close()
+        """Release the renderer, if the env created it (one passed in belongs to the caller)."""
+        if self._owns_renderer:
+            self.renderer.close()
 
     # -- primitives ----------------------------------------------------------------------------
 
     def _apply(self, mode: S.Mode, action: dict[str, Any]) -> edits.EditResult:
+        """Run one well-formed primitive; raises S.BadAction for a malformed field."""
         if mode == S.Mode.INSERT:
-            return self._insert(int(action["shape"]), int(action["color"]))
+            return self._insert(S.integer("shape", action["shape"]), S.integer("color", action["color"]))
         if mode == S.Mode.PUSH:
             self.stack.push(self._current_frame().image, self.scene.assembly())
             return edits.EditResult(True)
         if mode == S.Mode.POP:
             if self.stack.pop():
                 return edits.EditResult(True)
-            return edits.EditResult(False, "empty_stack", "the instruction stack is empty")
+            return edits.EditResult(False, S.Code.EMPTY_STACK, "the instruction stack is empty")
         if mode == S.Mode.PHASE:
             if self.phase == S.Phase.MAKE:
                 return edits.EditResult(
-                    False, "wrong_phase", "already in the make phase (use done to finish)"
+                    False, S.Code.WRONG_PHASE, "already in the make phase (use done to finish)"
                 )
             self.phase = S.Phase.MAKE
             self.scene.clear()
@@ -205,47 +264,82 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
             return edits.EditResult(True)
         if mode == S.Mode.DONE:
             return edits.EditResult(True)
-        button = int(action["button"])
+        button = S.integer("button", action["button"])
         if button not in (0, 1):
-            return edits.EditResult(False, "bad_action", f"button must be 0 or 1, got {button}")
-        click = self._read_snap(action["click"], stud=button == 1)
+            raise S.BadAction(f"button must be 0 or 1, got {button}")
+        size = self.config.image_size
+        click_pixel = S.pixel("click", action["click"], size, size)
+        parameter = self._parameter(mode, action)
+        release_pixel = S.pixel("release", action["release"], size, size) if mode == S.Mode.ASSEMBLE else None
+        click = self._read_snap(click_pixel, stud=button == 1)
         if click is None:
-            return edits.EditResult(False, "no_snap", "the click is not on a connection point")
+            return edits.EditResult(
+                False, S.Code.NO_SNAP, f"the click {click_pixel} is not on a connection point"
+            )
         if mode == S.Mode.DISASSEMBLE:
             return edits.remove(self.scene, *click)
-        if mode == S.Mode.ASSEMBLE:
-            release = self._read_snap(action["release"], stud=button == 0)
-            return edits.pick_and_place(self.scene, click, release)
+        if release_pixel is not None:
+            return edits.pick_and_place(self.scene, click, self._read_snap(release_pixel, stud=button == 0))
         frame = self.camera.axis_frame()
         if mode == S.Mode.ROTATE:
-            index = int(action["rotation"])
-            if not 0 < index < S.NUM_ROTATIONS:
-                return edits.EditResult(False, "bad_action", f"rotation index must be 1..23, got {index}")
-            return edits.rotate(self.scene, *click, ORTHOGONAL_ROTATIONS[index], frame)
-        index = int(action["translation"])
-        if not 0 <= index < S.NUM_TRANSLATIONS:
-            return edits.EditResult(False, "bad_action", f"translation index must be 0..29, got {index}")
-        axis, distance = S.translation(index)
+            return edits.rotate(self.scene, *click, ORTHOGONAL_ROTATIONS[parameter], frame)
+        axis, distance = S.translation(parameter)
         return edits.translate(self.scene, *click, axis, distance, frame)
+
+    @staticmethod
+    def _parameter(mode: S.Mode, action: dict[str, Any]) -> int:
+        """The rotation or translation index of a rotate or translate action (0 for other modes)."""
+        if mode == S.Mode.ROTATE:
+            index = S.integer("rotation", action["rotation"])
+            if not 0 < index < S.NUM_ROTATIONS:
+                raise S.BadAction(
+                    f"rotation must be 1..{S.NUM_ROTATIONS - 1} (0 is the identity), got {index}"
+                )
+            return index
+        if mode == S.Mode.TRANSLATE:
+            index = S.integer("translation", action["translation"])
+            if not 0 <= index < S.NUM_TRANSLATIONS:
+                raise S.BadAction(f"translation must be 0..{S.NUM_TRANSLATIONS - 1}, got {index}")
+            return index
+        return 0
+
+    def _start_scene(self, options: dict[str, Any] | None) -> tuple[Scene, int]:
+        """The scene an episode starts from and its dataset index (-1 for a given scene)."""
+        options = {} if options is None else options
+        if not isinstance(options, dict):
+            raise EnvOptionError(f"reset options must be a dict, got {type(options).__name__}")
+        unknown = sorted(str(k) for k in options if k not in RESET_OPTIONS)
+        if unknown:
+            raise EnvOptionError(f"unknown reset option(s) {unknown}; valid: {', '.join(RESET_OPTIONS)}")
+        if "scene" in options and "index" in options:
+            raise EnvOptionError("give reset either 'scene' or 'index', not both")
+        if "scene" in options:
+            scene = options["scene"]
+            if not isinstance(scene, Scene):
+                raise EnvOptionError(f"reset option 'scene' must be a Scene, got {type(scene).__name__}")
+            return scene.copy(), -1
+        if "index" in options:
+            try:
+                index = S.integer("reset option 'index'", options["index"])
+            except S.BadAction as exc:
+                raise EnvOptionError(str(exc)) from None
+        else:
+            index = int(self.np_random.integers(self.scenes.count(self.config.split)))
+        return self.scenes.scene(self.config.split, index), index
 
     def _insert(self, class_id: int, color_index: int) -> edits.EditResult:
         if not 1 <= class_id <= self.max_class_id:
-            return edits.EditResult(False, "bad_action", f"shape must be a class id 1..{self.max_class_id}")
+            raise S.BadAction(f"shape must be a class id 1..{self.max_class_id}, got {class_id}")
         if not 0 <= color_index < len(self.colors):
-            return edits.EditResult(
-                False, "bad_action", f"color must be a palette index 0..{len(self.colors) - 1}"
-            )
+            raise S.BadAction(f"color must be a palette index 0..{len(self.colors) - 1}, got {color_index}")
         if len(self.scene) >= self.config.max_instances:
             return edits.EditResult(
-                False, "full", f"the scene holds max_instances={self.config.max_instances}"
+                False, S.Code.FULL, f"the scene holds max_instances={self.config.max_instances}"
             )
         return edits.insert(self.scene, shape_by_id(class_id), self.colors[color_index])
 
-    def _read_snap(self, pixel: Any, stud: bool) -> tuple[int, int] | None:
-        row, col = (int(v) for v in np.asarray(pixel).reshape(2))
-        size = self.config.image_size
-        if not (0 <= row < size and 0 <= col < size):
-            return None
+    def _read_snap(self, pixel: tuple[int, int], stud: bool) -> tuple[int, int] | None:
+        row, col = pixel
         frame = self._current_frame()
         instance, snap = (frame.pos_snaps if stud else frame.neg_snaps)[row, col].tolist()
         return (instance, snap) if instance > 0 else None

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from enum import IntEnum
+from collections.abc import Mapping
+from enum import IntEnum, StrEnum
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -33,12 +35,106 @@ class Phase(IntEnum):
     MAKE = 1
 
 
+class Code(StrEnum):
+    """`info["code"]` of a reset or step: "ok", or why the action failed (the scene is then unchanged)."""
+
+    OK = "ok"
+    RESET = "reset"
+    BAD_ACTION = "bad_action"
+    """Malformed: unknown key, missing field, wrong type, out-of-range index or pixel outside the image."""
+    NO_SNAP = "no_snap"
+    """The click or release pixel shows no connection point of the button's polarity."""
+    EMPTY_STACK = "empty_stack"
+    WRONG_PHASE = "wrong_phase"
+    FULL = "full"
+    """The scene already holds max_instances bricks."""
+    # Edit failures (common.scene.edits), passed through unchanged.
+    BAD_ARGUMENT = "bad_argument"
+    BAD_SNAP = "bad_snap"
+    NO_INSTANCE = "no_instance"
+    BLOCKED = "blocked"
+    """The brick cannot slide off the clicked snap (LTRON's motion rule)."""
+    COLLISION = "collision"
+    INCOMPATIBLE = "incompatible"
+    SELF = "self"
+    OUT_OF_WORLD = "out_of_world"
+
+
 NUM_ROTATIONS = len(ORTHOGONAL_ROTATIONS)
 """Rotation index r selects ORTHOGONAL_ROTATIONS[r] in the camera-aligned frame; 0 is the identity."""
 NUM_TRANSLATIONS = 3 * 2 * len(TRANSLATE_DISTANCES)
 """Translation index t: axis t // 10 of the camera-aligned frame, sign + if t % 10 < 5, distance t % 5."""
 MAX_SNAP_ID = 1023
 MAX_COLOR_CODE = 10_000
+
+
+MODE_KEYS: dict[Mode, tuple[str, ...]] = {
+    Mode.ROTATE: ("button", "click", "rotation"),
+    Mode.TRANSLATE: ("button", "click", "translation"),
+    Mode.INSERT: ("shape", "color"),
+    Mode.ASSEMBLE: ("button", "click", "release"),
+    Mode.DISASSEMBLE: ("button", "click"),
+    Mode.PUSH: (),
+    Mode.POP: (),
+    Mode.PHASE: (),
+    Mode.DONE: (),
+}
+"""The keys each mode reads besides `mode` (validated strictly); the other keys are ignored."""
+
+ACTION_KEYS = ("mode", "rotation", "translation", "shape", "color", "button", "click", "release")
+
+
+class BadAction(ValueError):
+    """A malformed action; the env reports it as `bad_action` with this message and changes nothing."""
+
+
+def blank_action(mode: Mode = Mode.ROTATE, **fields: Any) -> dict[str, Any]:
+    """A full env action: every field at its neutral value (pixels (0, 0), button 1), then `fields`."""
+    action: dict[str, Any] = {
+        "mode": int(mode), "rotation": 0, "translation": 0, "shape": 0, "color": 0, "button": 1,
+        "click": np.zeros(2, np.int64), "release": np.zeros(2, np.int64),
+    }  # fmt: skip
+    action.update(fields)
+    return action
+
+
+def integer(name: str, value: Any) -> int:
+    """An action field as int: Python or numpy integers (0-d arrays too); refuses bools, floats, strings."""
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise BadAction(f"{name} must be an integer, got {value!r} ({type(value).__name__})")
+    return int(value)
+
+
+def pixel(name: str, value: Any, height: int, width: int) -> tuple[int, int]:
+    """A (row, col) action field inside an H x W image."""
+    array = np.asarray(value)
+    if array.shape != (2,) or not np.issubdtype(array.dtype, np.integer):
+        raise BadAction(f"{name} must be two integers (row, col), got {value!r}")
+    row, col = int(array[0]), int(array[1])
+    if not (0 <= row < height and 0 <= col < width):
+        raise BadAction(f"{name} ({row}, {col}) is outside the {height}x{width} image")
+    return row, col
+
+
+def action_mode(action: Mapping[str, Any]) -> Mode:
+    """The mode of a well-formed action; raises BadAction naming what is wrong."""
+    if not isinstance(action, Mapping):
+        raise BadAction(f"an action is a dict of {', '.join(ACTION_KEYS)}, got {type(action).__name__}")
+    unknown = sorted(str(k) for k in action if k not in ACTION_KEYS)
+    if unknown:
+        raise BadAction(f"unknown action key(s) {unknown}; valid keys: {', '.join(ACTION_KEYS)}")
+    if "mode" not in action:
+        raise BadAction("the action has no 'mode'")
+    value = integer("mode", action["mode"])
+    if not 0 <= value < len(Mode):
+        raise BadAction(f"mode must be 0..{len(Mode) - 1}, got {value}")
+    mode = Mode(value)
+    missing = [key for key in MODE_KEYS[mode] if key not in action]
+    if missing:
+        raise BadAction(f"{mode.name.lower()} needs {', '.join(missing)}")
+    return mode
 
 
 def translation(index: int) -> tuple[int, float]:

@@ -9,7 +9,7 @@ import numpy as np
 
 from common.bricks.shape import BrickShape
 from common.env.cursor import SnapPixels
-from common.env.spaces import Mode
+from common.env.spaces import Mode, blank_action
 from common.expert.state import ExpertLabel, ExpertState
 from common.metrics.matching import poses_match
 from common.scene.scene import Scene
@@ -53,14 +53,6 @@ class SnapMaps:
         return mask
 
 
-def blank_action(height: int, width: int) -> dict[str, Any]:
-    """A full env action with every field at its neutral value (mode 0, pixels (0, 0))."""
-    return {
-        "mode": 0, "rotation": 0, "translation": 0, "shape": 0, "color": 0, "button": 1,
-        "click": np.zeros(2, np.int64), "release": np.zeros(2, np.int64),
-    }  # fmt: skip
-
-
 class LabelBuilder:
     """Holds one state's caches and turns options into labels (terminate, simple, cursor)."""
 
@@ -75,16 +67,11 @@ class LabelBuilder:
 
     def terminate(self, reason: str) -> ExpertLabel:
         """TERMINATE EARLY: an invalid label that says why."""
-        h, w = self.maps.shape
-        return ExpertLabel(
-            False, "terminate", blank_action(h, w), self._empty_mask(), self._empty_mask(), reason
-        )
+        return ExpertLabel(False, "terminate", blank_action(), self._empty_mask(), self._empty_mask(), reason)
 
     def simple(self, mode: Mode, reason: str = "", **fields: Any) -> ExpertLabel:
         """A label without cursor (push, pop, phase, done, insert)."""
-        h, w = self.maps.shape
-        action = blank_action(h, w)
-        action.update(mode=int(mode), **fields)
+        action = blank_action(mode, **fields)
         return ExpertLabel(True, mode.name.lower(), action, self._empty_mask(), self._empty_mask(), reason)
 
     def cursor(self, options: list[Option], reason: str) -> ExpertLabel:
@@ -102,9 +89,7 @@ class LabelBuilder:
         elif releases:
             release_mask = self.maps[-click_polarity].mask(releases)
         click_pixels = self.maps[click_polarity].pixels(*primary.click)
-        h, w = self.maps.shape
-        action = blank_action(h, w)
-        action.update(mode=int(primary.mode), button=primary.button)
+        action = blank_action(primary.mode, button=primary.button)
         action["click"] = click_pixels[int(self.rng.integers(len(click_pixels)))].astype(np.int64)
         if primary.release is not None:
             if primary.release == BACKGROUND:

@@ -9,6 +9,7 @@ import numpy as np
 
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.spaces import Phase
+from common.env.state import EnvState
 from common.render.camera import Camera
 from common.scene.assembly import Assembly
 from common.scene.scene import Scene
@@ -45,21 +46,22 @@ class ExpertState:
     @classmethod
     def from_env(cls, env: BreakAndMakeEnv) -> ExpertState:
         """The state of a (reset) BreakAndMakeEnv."""
-        frame = env._current_frame()
-        recolor = None
-        if env.recolor is not None:
-            recolor = (env.colors[env.recolor[0]], env.colors[env.recolor[1]])
+        return cls.from_env_state(env.state())
+
+    @classmethod
+    def from_env_state(cls, state: EnvState) -> ExpertState:
+        """The expert's view of an env snapshot (`BreakAndMakeEnv.state`)."""
         return cls(
-            scene=env.scene,
-            stack=env.stack.assemblies(),
-            target=env.target_assembly,
-            phase=Phase(env.phase),
-            pos_snaps=frame.pos_snaps,
-            neg_snaps=frame.neg_snaps,
-            axis_frame=env.camera.axis_frame(),
-            colors=env.colors,
-            recolor=recolor,
-            camera=env.camera,
+            scene=state.scene,
+            stack=list(state.stack),
+            target=state.target,
+            phase=state.phase,
+            pos_snaps=state.pos_snaps,
+            neg_snaps=state.neg_snaps,
+            axis_frame=state.camera.axis_frame(),
+            colors=state.colors,
+            recolor=state.recolor_codes,
+            camera=state.camera,
         )
 
 

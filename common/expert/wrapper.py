@@ -10,6 +10,7 @@ import numpy as np
 from common.env.break_and_make import BreakAndMakeEnv
 from common.expert.expert import Expert
 from common.expert.state import ExpertLabel, ExpertState
+from common.rollout.seeding import episode_rng
 
 
 class ExpertWrapper(gym.Wrapper[dict[str, Any], dict[str, Any], dict[str, Any], dict[str, Any]]):
@@ -49,8 +50,8 @@ class ExpertWrapper(gym.Wrapper[dict[str, Any], dict[str, Any], dict[str, Any], 
         """Reset the env and label the first state."""
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
-            # Derived from the reset seed so that expert choices are reproducible per episode.
-            self._rng = np.random.default_rng([seed, 0x5EED])
+            # The rollouts' seeding rule, so that expert choices are reproducible per episode.
+            self._rng = episode_rng(seed)
         info["expert"] = self._label()
         return obs, info
 
@@ -59,6 +60,9 @@ class ExpertWrapper(gym.Wrapper[dict[str, Any], dict[str, Any], dict[str, Any], 
         obs, reward, terminated, truncated, info = self.env.step(action)
         label = self._label()
         info["expert"] = label
-        if self.truncate_invalid and not label.valid and not terminated:
+        if self.truncate_invalid and not label.valid and not (terminated or truncated):
             truncated = True
+            env = self.env.unwrapped
+            assert isinstance(env, BreakAndMakeEnv)
+            info["scores"] = env.scores().as_dict()  # the env did not end it, so it did not score it
         return obs, float(reward), terminated, truncated, info

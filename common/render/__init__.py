@@ -9,13 +9,14 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from common.render.camera import Camera
+from common.render.protocol import RenderOutput, SceneRenderer
 
 if TYPE_CHECKING:
-    from common.render.renderer import Renderer, RenderOutput, probe, render_view
+    from common.render.renderer import Renderer, probe, render_view
 
-__all__ = ["Camera", "RenderOutput", "Renderer", "probe", "render_view"]
+__all__ = ["Camera", "RenderOutput", "Renderer", "SceneRenderer", "probe", "render_view"]
 
-_LAZY = {"Renderer", "RenderOutput", "probe", "render_view"}
+_LAZY = {"Renderer", "probe", "render_view"}
 
 
 def __getattr__(name: str) -> Any:

@@ -32,24 +32,9 @@ import numpy as np
 from common.render.camera import Camera
 from common.render.gl import interleaved_primitive_type, load_pyrender, release_offscreen
 from common.render.meshes import BACKGROUND_RGB, GeometryCache, MergedGeometry
-from common.render.snapmap import snap_maps
+from common.render.protocol import RenderOutput
+from common.render.snapmap import mated_snaps, snap_maps
 from common.scene.scene import Scene
-
-
-@dataclass(frozen=True, eq=False)
-class RenderOutput:
-    """One observation's pixels. Arrays are read-only: the renderer may hand the same object out again.
-
-    Attributes:
-        image: (H, W, 3) uint8 colour image.
-        pos_snaps: (H, W, 2) int32 (instance id, snap id) of the stud (+) snap drawn at each pixel;
-            (0, 0) where there is none.
-        neg_snaps: (H, W, 2) int32, the same for anti-stud (-) snaps.
-    """
-
-    image: np.ndarray
-    pos_snaps: np.ndarray
-    neg_snaps: np.ndarray
 
 
 @dataclass
@@ -150,7 +135,7 @@ class Renderer:
             merged.snap_polarities,
             merged.snap_labels,
             body,
-            mated=_mated(scene, merged.snap_labels),
+            mated=mated_snaps(scene, merged.snap_labels),
         )
         self._output = RenderOutput(image=image, pos_snaps=_frozen(pos), neg_snaps=_frozen(neg))
         self._output_key = key
@@ -253,16 +238,6 @@ class Renderer:
 
 
 _VIEW_RENDERERS: dict[tuple[int, int], Renderer] = {}
-
-
-def _mated(scene: Scene, labels: np.ndarray) -> np.ndarray:
-    """(S,) bool: which (instance, snap) labels are connected in the scene."""
-    edges = scene.edges()
-    if not edges:
-        return np.zeros(len(labels), dtype=bool)
-    pairs = np.array(edges, dtype=np.int64)
-    mated_keys = pairs[:, 0] * 65536 + pairs[:, 2]
-    return np.isin(labels[:, 0].astype(np.int64) * 65536 + labels[:, 1], mated_keys)
 
 
 def render_view(scene: Scene, camera: Camera, size: int = 512) -> np.ndarray:

@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from common.render.camera import Camera
+from common.scene.scene import Scene
 
 SNAP_RADIUS = 6.0
 """LDU radius of the snap proxy sphere (LTRON's snap cylinder radius)."""
@@ -34,6 +35,16 @@ _MAX_CANDIDATES = 1 << 20
 """Candidate pixels per chunk: bounds memory when the camera is close and proxies are large."""
 _DEPTH_STEPS_PER_LDU = 64.0
 """z-buffer depth resolution (1/64 LDU) in the packed sort key."""
+
+
+def mated_snaps(scene: Scene, labels: np.ndarray) -> np.ndarray:
+    """(S,) bool: which (instance id, snap id) labels are connected in the scene."""
+    edges = scene.edges()
+    if not edges:
+        return np.zeros(len(labels), dtype=bool)
+    pairs = np.array(edges, dtype=np.int64)
+    mated_keys = pairs[:, 0] * 65536 + pairs[:, 2]
+    return np.isin(labels[:, 0].astype(np.int64) * 65536 + labels[:, 1], mated_keys)
 
 
 def snap_maps(

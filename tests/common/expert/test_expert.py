@@ -11,9 +11,10 @@ from common.bricks.catalog import shape_by_id
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.spaces import Mode, Phase
 from common.expert.expert import Expert
-from common.expert.rollout import rollout
 from common.expert.state import ExpertLabel, ExpertState
 from common.metrics.scores import score
+from common.rollout.episode import rollout, run_episode
+from common.rollout.policy import ExpertPolicy, Mixture, RandomPolicy
 from common.scene import edits
 
 pytestmark = pytest.mark.egl
@@ -34,7 +35,7 @@ def _snap_at(env: BreakAndMakeEnv, pixel: np.ndarray, stud: bool) -> tuple[int, 
 def test_expert_alone_rebuilds_rc_scenes_exactly(dataset: str, scenes: int) -> None:
     env = BreakAndMakeEnv(dataset=dataset, split="test")
     for index in range(scenes):
-        episode = rollout(env, index)
+        episode = rollout(env, ExpertPolicy(), seed=index, index=index)
         assert episode.solved, (index, episode)
         assert episode.scores.as_dict() == {"f1b": 1.0, "f1e": 1.0, "f1a": 1.0, "aed": 0.0}
         assert episode.steps >= 4 * len(env.initial_assembly) - 2
@@ -159,7 +160,7 @@ def test_recovers_from_a_wrong_insert_by_removing_it() -> None:
 def test_selective_modification_inserts_the_new_colour() -> None:
     env = BreakAndMakeEnv(dataset="rc-4", split="test", selective_modification=True)
     for index in range(6):
-        episode = rollout(env, index)
+        episode = rollout(env, ExpertPolicy(), seed=index, index=index)
         assert episode.solved, index
         assert score(env.scene.assembly(), env.initial_assembly).f1b < 1.0  # the recolour happened
     env.close()
@@ -175,11 +176,29 @@ def test_labels_are_deterministic_for_a_seed() -> None:
 
 
 def test_with_random_steps_the_expert_recovers_or_gives_up_cleanly() -> None:
+    """A quarter of random steps: some episodes are still rebuilt exactly, some after a random edit."""
     env = BreakAndMakeEnv(dataset="rc-4", split="test")
-    outcomes = [rollout(env, i, random_share=0.25) for i in range(12)]
-    for episode in outcomes:
-        if episode.solved:
-            assert episode.scores.f1a == 1.0 and episode.scores.aed == 0.0 and not episode.gave_up
-    assert any(e.solved for e in outcomes)  # random detours were undone (the seeds are fixed)
-    assert any(e.gave_up for e in outcomes)  # and some states were beyond recovery
+    mixture = Mixture(0.75, RandomPolicy(env.action_space))
+    solved = recovered = gave_up = 0
+    for index in range(12):
+        steps = list(run_episode(env, mixture, seed=index, index=index))
+        last = steps[-1]
+        assert last.last and not any(s.last for s in steps[:-1])
+        assert last.scores is not None and last.scores == env.scores()
+        if last.terminated and last.info["phase"] == Phase.BREAK:  # a random DONE: nothing was rebuilt
+            assert last.scores.f1b == 0.0
+        if last.terminated and last.scores.f1a == 1.0 and last.scores.aed == 0.0:
+            solved += 1
+            # A random action that changed the scene (its mode differs from the expert's): undone.
+            recovered += any(
+                s.info["ok"]
+                and s.info["mode"] in ("rotate", "translate", "insert", "assemble", "disassemble")
+                and s.expert is not None
+                and s.action["mode"] != s.expert.action["mode"]
+                for s in steps
+            )
+        if last.gave_up:
+            gave_up += 1
+            assert not Expert().label(ExpertState.from_env(env), np.random.default_rng(0)).valid
+    assert solved >= 3 and recovered >= 1 and gave_up >= 1
     env.close()

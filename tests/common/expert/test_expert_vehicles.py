@@ -13,11 +13,12 @@ from common.env.spaces import Mode, Phase, translation
 from common.expert import expert as expert_module
 from common.expert import lattice, visibility
 from common.expert.expert import Expert
-from common.expert.rollout import rollout
 from common.expert.state import ExpertLabel, ExpertState
 from common.metrics.matching import poses_match
 from common.render.renderer import Renderer
 from common.render.snapmap import snap_maps
+from common.rollout.episode import rollout
+from common.rollout.policy import ExpertPolicy
 from common.scene import edits
 from common.scene.scene import Scene
 
@@ -43,7 +44,7 @@ def _snap_at(env: BreakAndMakeEnv, pixel: np.ndarray, stud: bool) -> tuple[int, 
 
 @pytest.mark.parametrize("index", [0, 1, 4, 5])
 def test_expert_alone_rebuilds_vehicles_exactly(env: BreakAndMakeEnv, index: int) -> None:
-    episode = rollout(env, index)
+    episode = rollout(env, ExpertPolicy(), seed=index, index=index)
     assert episode.solved, (index, episode)
     assert episode.scores.as_dict() == {"f1b": 1.0, "f1e": 1.0, "f1a": 1.0, "aed": 0.0}
 

@@ -1,0 +1,1 @@
+"""Rollouts: the Policy protocol (expert, random, alpha mixture), the Step record and run_episode."""
