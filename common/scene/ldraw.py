@@ -14,6 +14,8 @@ from common.bricks.catalog import shape_by_ldraw
 from common.bricks.colors import color
 from common.bricks.shape import BrickShape
 from common.errors import LDrawError, UnknownColorError, UnknownShapeError
+from common.scene.assembly import Assembly
+from common.scene.connections import ConnectionIndex
 from common.scene.scene import Scene
 
 MAIN_COLOR = 16
@@ -27,6 +29,14 @@ _NUMBER_FIELDS = ("x", "y", "z", "a", "b", "c", "d", "e", "f", "g", "h", "i")
 _TYPE1_FIELDS = "1 <colour> x y z a b c d e f g h i <file>"
 _ROTATION_TOLERANCE = 1e-4
 _MODEL_SUFFIXES = (".ldr", ".mpd")
+_EXCERPT = 24
+
+MAX_COORDINATE = 1e6
+"""LDU: a part line's x, y, z must lie within this (400 m); beyond it poses lose precision and overflow."""
+MAX_PARTS = 10_000
+"""Parts `read_assembly` accepts after flattening submodels (scoring refuses larger models)."""
+MAX_FILE_BYTES = 4 * 1024 * 1024
+"""Bytes `read_assembly` accepts (about 50,000 part lines; scoring refuses larger files)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,7 +66,7 @@ class _Reference:
     line: int
 
 
-def parse_ldraw(text: str, source: str = "<string>") -> list[PartRef]:
+def parse_ldraw(text: str, source: str = "<string>", max_parts: int | None = None) -> list[PartRef]:
     """Read every part of an LDraw model, flattening the submodels of an ``.mpd``.
 
     A text without ``0 FILE`` lines is a single model (``.ldr``). Otherwise the first ``0 FILE`` section
@@ -67,15 +77,21 @@ def parse_ldraw(text: str, source: str = "<string>") -> list[PartRef]:
     Args:
         text: the file's contents (LF or CRLF line ends, tabs or repeated spaces between fields).
         source: the file name to put in error messages.
+        max_parts: refuse models with more parts than this, counted while flattening (a submodel
+            placed many times multiplies its parts); None for no limit.
 
     Returns:
         The parts in file order, poses in the simulator frame. Part names are not checked against the
         catalog, and colour 16 at the top level is returned as 16.
 
     Raises:
-        LDrawError: a malformed or unsupported line, a missing ``.ldr``/``.mpd`` submodel, a submodel
-            reference cycle, or a model without parts; the error names the source and the line.
+        LDrawError: a binary (not text) input, a malformed or unsupported line, a coordinate beyond
+            MAX_COORDINATE, a missing ``.ldr``/``.mpd`` submodel, a submodel reference cycle, more than
+            max_parts parts, or a model without parts; the error names the source and the line, and
+            quotes file content only as a short escaped excerpt.
     """
+    if "\x00" in text:
+        raise LDrawError(source, None, "not a text file (it contains NUL bytes); expected an LDraw model")
     sections, names, main = _split_sections(text.lstrip("\ufeff").split("\n"), source)
     references: dict[str, list[_Reference]] = {}
     parts: list[PartRef] = []
@@ -89,14 +105,22 @@ def parse_ldraw(text: str, source: str = "<string>") -> list[PartRef]:
             target = ref.target.lower()
             if target in sections and not target.endswith(".dat"):
                 if target in chain:
-                    cycle = " -> ".join(names[k] for k in (*chain[chain.index(target) :], target))
+                    cycle = " -> ".join(
+                        _excerpt(names[k], quote=False) for k in (*chain[chain.index(target) :], target)
+                    )
                     raise LDrawError(source, ref.line, f"submodel reference cycle: {cycle}")
                 visit(target, matrix, code, (*chain, target))
             elif target.endswith(_MODEL_SUFFIXES):
                 raise LDrawError(
-                    source, ref.line, f"submodel '{ref.target}' is referenced but not defined in this file"
+                    source,
+                    ref.line,
+                    f"submodel {_excerpt(ref.target)} is referenced but not defined in this file",
                 )
             else:
+                if max_parts is not None and len(parts) >= max_parts:
+                    raise LDrawError(
+                        source, ref.line, f"the model has more than {max_parts} parts (the limit)"
+                    )
                 parts.append(PartRef(_part_name(target), code, _to_simulator(matrix), ref.line))
 
     visit(main, np.eye(4), MAIN_COLOR, (main,))
@@ -153,12 +177,49 @@ def read_scene(path: str | Path) -> Scene:
         A new scene, instance ids 1..N in file order.
 
     Raises:
-        LDrawError: the file is malformed, or names a part or colour the simulator does not know.
-        OSError: the file cannot be read.
+        LDrawError: the file is missing, a directory, binary or malformed, or names a part or colour
+            the simulator does not know.
     """
+    return scene_from_text(read_text(path), str(path))
+
+
+def read_assembly(path: str | Path, max_parts: int = MAX_PARTS, max_bytes: int = MAX_FILE_BYTES) -> Assembly:
+    """Load an ``.ldr`` or ``.mpd`` file straight to an Assembly, without building a scene.
+
+    No collision geometry is made, so this is the reader for scoring: edges come from snap positions
+    alone, exactly as a `Scene` of the same file would report them.
+
+    Args:
+        path: the file to read.
+        max_parts: refuse models with more parts (after flattening submodels).
+        max_bytes: refuse larger files before reading them.
+
+    Returns:
+        The assembly, instance ids 1..N in file order.
+
+    Raises:
+        LDrawError: as `read_scene`, or a file or model beyond the limits.
+    """
+    return assembly_from_text(read_text(path, max_bytes), str(path), max_parts)
+
+
+def read_text(path: str | Path, max_bytes: int | None = None) -> str:
+    """An LDraw file's text; LDrawError (never a bare OSError) for a file that cannot be read as one."""
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise LDrawError(str(path), None, "is a directory, not an LDraw file")
+        with path.open("rb") as f:
+            # Reading at most one byte past the limit also bounds pipes and devices, whose size is unknown.
+            data = f.read() if max_bytes is None else f.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise LDrawError(str(path), None, "no such file") from None
+    except OSError as exc:
+        raise LDrawError(str(path), None, f"cannot be read: {exc.strerror or exc}") from None
+    if max_bytes is not None and len(data) > max_bytes:
+        raise LDrawError(str(path), None, f"the file is larger than the limit of {max_bytes} bytes")
     # LDraw files are ASCII in their model lines; "replace" keeps odd bytes in comments from failing.
-    text = Path(path).read_text(encoding="utf-8", errors="replace")
-    return scene_from_text(text, str(path))
+    return data.decode("utf-8", errors="replace")
 
 
 def scene_from_text(text: str, source: str = "<string>") -> Scene:
@@ -178,28 +239,56 @@ def scene_from_text(text: str, source: str = "<string>") -> Scene:
     """
     scene = Scene()
     for ref in parse_ldraw(text, source):
-        shape = _catalog_shape(ref.part)
-        if shape is None:
-            raise LDrawError(
-                source,
-                ref.line,
-                f"unknown part '{ref.part}.dat' (not in the InstructioNet catalog; "
-                "see `instructionet catalog` for the list)",
-            )
-        if ref.color == MAIN_COLOR:
-            raise LDrawError(
-                source, ref.line, "colour 16 (main colour) needs a parent colour; give the part a colour code"
-            )
-        try:
-            color(ref.color)
-        except UnknownColorError:
-            raise LDrawError(
-                source,
-                ref.line,
-                f"unknown colour code {ref.color} (valid codes: common.bricks.colors.COLORS)",
-            ) from None
-        scene.add(shape, ref.color, ref.pose, check_collision=False)
+        scene.add(_resolve(ref, source), ref.color, ref.pose, check_collision=False)
     return scene
+
+
+def assembly_from_text(text: str, source: str = "<string>", max_parts: int | None = None) -> Assembly:
+    """The Assembly of LDraw text (as `scene_from_text(...).assembly()`, without collision geometry).
+
+    Args:
+        text: ``.ldr`` or ``.mpd`` contents.
+        source: the file name to put in error messages.
+        max_parts: refuse models with more parts; None for no limit.
+
+    Raises:
+        LDrawError: as `scene_from_text`, or more than max_parts parts.
+    """
+    refs = parse_ldraw(text, source, max_parts)
+    out = Assembly.empty(len(refs))
+    connections = ConnectionIndex()
+    for iid, ref in enumerate(refs, start=1):
+        shape = _resolve(ref, source)
+        out.shape[iid], out.color[iid], out.pose[iid] = shape.class_id, ref.color, ref.pose
+        connections.add(iid, shape, out.pose[iid])
+    edges = connections.edges()
+    edge_array = np.array(edges, dtype=np.int64).T if edges else np.zeros((4, 0), np.int64)
+    return Assembly(out.shape, out.color, out.pose, edge_array)
+
+
+def _resolve(ref: PartRef, source: str) -> BrickShape:
+    """The catalog shape of a part line, after checking its part and colour are known."""
+    shape = _catalog_shape(ref.part)
+    if shape is None:
+        raise LDrawError(
+            source,
+            ref.line,
+            f"unknown part {_excerpt(ref.part + '.dat')} (not in the InstructioNet catalog; "
+            "see `instructionet catalog` for the list)",
+        )
+    if ref.color == MAIN_COLOR:
+        raise LDrawError(
+            source, ref.line, "colour 16 (main colour) needs a parent colour; give the part a colour code"
+        )
+    try:
+        color(ref.color)
+    except UnknownColorError:
+        raise LDrawError(
+            source,
+            ref.line,
+            f"unknown colour code {ref.color} (valid codes: common.bricks.colors.COLORS)",
+        ) from None
+    return shape
 
 
 def scene_to_text(scene: Scene, name: str = "model", kind: str = "mpd") -> str:
@@ -266,7 +355,7 @@ def _split_sections(
                 raise LDrawError(source, number, "'0 FILE' line without a file name")
             current = name.lower()
             if current in sections:
-                raise LDrawError(source, number, f"file '{name}' is defined twice")
+                raise LDrawError(source, number, f"file {_excerpt(name)} is defined twice")
             sections[current], names[current] = [], name
             main = main or current
         elif meta == "NOFILE":
@@ -297,7 +386,9 @@ def _read_section(lines: list[tuple[int, str]], source: str, names: dict[str, st
                 "a model may only hold type 0 (meta/comment) and type 1 (part or submodel) lines",
             )
         if tokens[0] != "1":
-            raise LDrawError(source, number, f"unknown line type '{tokens[0]}' (LDraw line types are 0-5)")
+            raise LDrawError(
+                source, number, f"unknown line type {_excerpt(tokens[0])} (LDraw line types are 0-5)"
+            )
         references.append(_read_type1(line, number, source, names))
     return references
 
@@ -320,16 +411,30 @@ def _read_type1(line: str, number: int, source: str, names: dict[str, str]) -> _
         raise LDrawError(
             source,
             number,
-            f"colour '{fields[1]}' is not an integer LDraw colour code (direct colours are not supported)",
+            f"colour {_excerpt(fields[1])} is not an integer LDraw colour code "
+            "(direct colours are not supported)",
         ) from None
     values = []
     for field, token in zip(_NUMBER_FIELDS, fields[2:14], strict=True):
         try:
             value = float(token)
         except ValueError:
-            raise LDrawError(source, number, f"field {field} is not a number: '{token}'") from None
+            raise LDrawError(source, number, f"field {field} is not a number: {_excerpt(token)}") from None
         if not math.isfinite(value):
-            raise LDrawError(source, number, f"field {field} is not a finite number: '{token}'")
+            raise LDrawError(source, number, f"field {field} is not a finite number: {_excerpt(token)}")
+        # Bounds before any arithmetic: huge values would overflow into inf with RuntimeWarnings.
+        if field in "xyz" and abs(value) > MAX_COORDINATE:
+            raise LDrawError(
+                source,
+                number,
+                f"field {field} = {_excerpt(token)} is beyond the {MAX_COORDINATE:g} LDU limit",
+            )
+        if field not in "xyz" and abs(value) > 2.0:
+            raise LDrawError(
+                source,
+                number,
+                f"the matrix a..i is not a rotation: field {field} = {_excerpt(token)} is not in [-1, 1]",
+            )
         values.append(value)
     x, y, z, a, b, c, d, e, f, g, h, i = values
     matrix = np.array([[a, b, c, x], [d, e, f, y], [g, h, i, z], [0.0, 0.0, 0.0, 1.0]])
@@ -349,6 +454,13 @@ def _rotation_problem(rotation: np.ndarray) -> str | None:
     if np.linalg.det(rotation) < 0:
         return "is mirrored (determinant -1); mirrored parts are not supported"
     return None
+
+
+def _excerpt(text: str, quote: bool = True) -> str:
+    """File content for a message: short, with anything but printable ASCII escaped (no raw bytes)."""
+    safe = "".join(c if " " <= c <= "~" else ascii(c)[1:-1] for c in text[:_EXCERPT])
+    safe = safe + "..." if len(text) > _EXCERPT else safe
+    return f"'{safe}'" if quote else safe
 
 
 def _part_name(file_name: str) -> str:

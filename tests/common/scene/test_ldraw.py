@@ -35,7 +35,7 @@ def proper_rotations() -> list[np.ndarray]:
 
 
 ROTATIONS = proper_rotations()
-TRANSLATIONS = [(0.0, 0.0, 0.0), (20.0, -24.0, 8.0), (0.1, -1 / 3, 1e-7), (-12345.678, 2.5e-12, 1e15 + 0.5)]
+TRANSLATIONS = [(0.0, 0.0, 0.0), (20.0, -24.0, 8.0), (0.1, -1 / 3, 1e-7), (-12345.678, 2.5e-12, 987654.5)]
 
 
 def pose(rotation: np.ndarray, translation: tuple[float, float, float]) -> np.ndarray:
