@@ -44,7 +44,7 @@ class FakeRenderer:
         image[:] = BACKGROUND_RGB
         if not positions:
             empty = np.zeros((self.height, self.width, 2), np.int32)
-            return RenderOutput(image, empty, empty.copy())
+            return _frozen(image, empty, empty.copy())
         snap_labels = np.concatenate(labels).astype(np.int32)
         pos, neg = snap_maps(
             camera,
@@ -56,8 +56,15 @@ class FakeRenderer:
         for snap_map in (neg, pos):  # studs over anti-studs, as a view from above would show
             for instance, rgb in colours.items():
                 image[snap_map[..., 0] == instance] = rgb
-        return RenderOutput(image, pos, neg)
+        return _frozen(image, pos, neg)
 
     def close(self) -> None:
         """Mark closed (rendering afterwards raises, as the real renderer's would)."""
         self.closed = True
+
+
+def _frozen(image: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> RenderOutput:
+    """Read-only arrays, as RenderOutput promises."""
+    for array in (image, pos, neg):
+        array.setflags(write=False)
+    return RenderOutput(image, pos, neg)

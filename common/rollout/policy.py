@@ -68,7 +68,9 @@ class RandomPolicy:
 
     version = 0
 
-    def __init__(self, action_space: spaces.Dict, modes: Sequence[Mode] | None = None) -> None:
+    def __init__(self, action_space: spaces.Space[Any], modes: Sequence[Mode] | None = None) -> None:
+        if not isinstance(action_space, spaces.Dict):
+            raise TypeError(f"RandomPolicy needs a Dict action space, got {action_space}")
         self._fields: dict[str, np.ndarray] = {}
         for key, space in action_space.spaces.items():
             if isinstance(space, spaces.Discrete):

@@ -14,7 +14,7 @@ from common.bricks.catalog import shape_by_name
 from common.bricks.rotations import transform
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.cursor import snap_pixels
-from common.env.spaces import Mode, Phase, translation, translation_index
+from common.env.spaces import Mode, Phase, blank_action, translation, translation_index
 from common.scene.scene import Scene
 
 pytestmark = pytest.mark.egl
@@ -22,21 +22,6 @@ pytestmark = pytest.mark.egl
 
 def _env(**options: Any) -> BreakAndMakeEnv:
     return BreakAndMakeEnv(**{"snap_maps": True, "assemblies": True, **options})
-
-
-def _action(mode: Mode, **fields: Any) -> dict[str, Any]:
-    base = {
-        "mode": int(mode),
-        "rotation": 0,
-        "translation": 0,
-        "shape": 0,
-        "color": 0,
-        "button": 1,
-        "click": np.zeros(2, np.int64),
-        "release": np.zeros(2, np.int64),
-    }
-    base.update(fields)
-    return base
 
 
 def _tower() -> Scene:
@@ -123,13 +108,13 @@ def test_random_actions_never_raise_and_stay_in_the_observation_space() -> None:
         {"mode": 99},
         {"mode": "rotate"},
         {"mode": int(Mode.INSERT)},
-        _action(Mode.INSERT, shape=10_000),
-        _action(Mode.INSERT, shape=1, color=-1),
-        _action(Mode.DISASSEMBLE, click=np.array([500, -3])),
-        _action(Mode.DISASSEMBLE, click="not a pixel"),
-        _action(Mode.ROTATE, rotation=57),
-        _action(Mode.TRANSLATE, translation=-1),
-        _action(Mode.ASSEMBLE, button=7),
+        blank_action(Mode.INSERT, shape=10_000),
+        blank_action(Mode.INSERT, shape=1, color=-1),
+        blank_action(Mode.DISASSEMBLE, click=np.array([500, -3])),
+        blank_action(Mode.DISASSEMBLE, click="not a pixel"),
+        blank_action(Mode.ROTATE, rotation=57),
+        blank_action(Mode.TRANSLATE, translation=-1),
+        blank_action(Mode.ASSEMBLE, button=7),
     ],
 )
 def test_malformed_actions_fail_cleanly_and_change_nothing(action: dict[str, Any]) -> None:
@@ -148,7 +133,7 @@ def test_disassemble_blocked_by_a_brick_on_top_changes_nothing() -> None:
     obs, _ = env.reset(options={"scene": _tower()})
     snap, pixel = _pixel(obs, 1, stud=False)  # the bottom brick's anti-stud: it would slide up
     before = env.scene.assembly()
-    obs2, _, _, _, info = env.step(_action(Mode.DISASSEMBLE, button=0, click=pixel))
+    obs2, _, _, _, info = env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))
     assert not info["ok"] and info["code"] == "blocked" and "brick 2" in info["reason"]
     assert env.scene.assembly().equals(before)
     np.testing.assert_array_equal(obs2["image"], obs["image"])
@@ -159,7 +144,7 @@ def test_disassemble_the_top_brick_succeeds() -> None:
     env = _env()
     obs, _ = env.reset(options={"scene": _tower()})
     _, pixel = _pixel(obs, 2, stud=False)
-    obs2, _, _, _, info = env.step(_action(Mode.DISASSEMBLE, button=0, click=pixel))
+    obs2, _, _, _, info = env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))
     assert info["ok"], info["reason"]
     assert 2 not in env.scene and len(env.scene) == 1
     assert not np.array_equal(obs2["image"], obs["image"])
@@ -169,7 +154,7 @@ def test_disassemble_the_top_brick_succeeds() -> None:
 def test_click_on_background_fails() -> None:
     env = _env()
     env.reset(options={"scene": _tower()})
-    _, _, _, _, info = env.step(_action(Mode.DISASSEMBLE, click=np.array([0, 0])))
+    _, _, _, _, info = env.step(blank_action(Mode.DISASSEMBLE, click=np.array([0, 0])))
     assert not info["ok"] and info["code"] == "no_snap"
     env.close()
 
@@ -178,7 +163,7 @@ def test_insert_then_assemble_onto_the_tower() -> None:
     env = _env()
     env.reset(options={"scene": _tower()})
     plate = shape_by_name("plate_2x2")
-    obs, _, _, _, info = env.step(_action(Mode.INSERT, shape=plate.class_id, color=2))
+    obs, _, _, _, info = env.step(blank_action(Mode.INSERT, shape=plate.class_id, color=2))
     assert info["ok"], info["reason"]
     new = max(i.id for i in env.scene.instances())
     assert env.scene[new].color == env.colors[2]
@@ -186,7 +171,7 @@ def test_insert_then_assemble_onto_the_tower() -> None:
     assert not env.scene.connections.neighbours(new)
     _, click = _pixel(obs, new, stud=False)
     _, release = _pixel(obs, 2, stud=True)
-    _, _, _, _, info = env.step(_action(Mode.ASSEMBLE, button=0, click=click, release=release))
+    _, _, _, _, info = env.step(blank_action(Mode.ASSEMBLE, button=0, click=click, release=release))
     assert info["ok"], info["reason"]
     assert env.scene.connections.neighbours(new) == {2}
     env.close()
@@ -196,7 +181,7 @@ def test_assemble_release_on_background_lifts_the_brick() -> None:
     env = _env()
     obs, _ = env.reset(options={"scene": _tower()})
     _, click = _pixel(obs, 2, stud=False)
-    _, _, _, _, info = env.step(_action(Mode.ASSEMBLE, button=0, click=click, release=np.array([0, 0])))
+    _, _, _, _, info = env.step(blank_action(Mode.ASSEMBLE, button=0, click=click, release=np.array([0, 0])))
     assert info["ok"], info["reason"]
     assert env.scene[2].pose[1, 3] > 24.0 and not env.scene.connections.neighbours(2)
     env.close()
@@ -208,7 +193,7 @@ def test_rotate_turns_the_top_brick_about_its_snap() -> None:
     _, pixel = _pixel(obs, 2, stud=False)
     before = env.scene[2].pose.copy()
     for rotation in range(1, 24):
-        _, _, _, _, info = env.step(_action(Mode.ROTATE, button=0, click=pixel, rotation=rotation))
+        _, _, _, _, info = env.step(blank_action(Mode.ROTATE, button=0, click=pixel, rotation=rotation))
         if info["ok"]:
             break
     assert info["ok"], info["reason"]
@@ -222,7 +207,7 @@ def test_rotate_identity_is_rejected() -> None:
     env = _env()
     obs, _ = env.reset(options={"scene": _tower()})
     _, pixel = _pixel(obs, 2, stud=False)
-    _, _, _, _, info = env.step(_action(Mode.ROTATE, button=0, click=pixel, rotation=0))
+    _, _, _, _, info = env.step(blank_action(Mode.ROTATE, button=0, click=pixel, rotation=0))
     assert not info["ok"] and info["code"] == "bad_action"
     env.close()
 
@@ -234,7 +219,7 @@ def test_translate_moves_along_the_camera_aligned_axis() -> None:
     frame = env.camera.axis_frame()
     before = env.scene[2].pose[:3, 3].copy()
     index = translation_index(1, 8.0)  # camera-aligned "up" by one plate
-    _, _, _, _, info = env.step(_action(Mode.TRANSLATE, button=0, click=pixel, translation=index))
+    _, _, _, _, info = env.step(blank_action(Mode.TRANSLATE, button=0, click=pixel, translation=index))
     assert info["ok"], info["reason"]
     np.testing.assert_allclose(env.scene[2].pose[:3, 3] - before, frame[:, 1] * 8.0)
     env.close()
@@ -245,7 +230,7 @@ def test_translate_into_a_brick_fails() -> None:
     obs, _ = env.reset(options={"scene": _tower()})
     _, pixel = _pixel(obs, 2, stud=False)
     down = translation_index(1, -8.0)
-    _, _, _, _, info = env.step(_action(Mode.TRANSLATE, button=0, click=pixel, translation=down))
+    _, _, _, _, info = env.step(blank_action(Mode.TRANSLATE, button=0, click=pixel, translation=down))
     assert not info["ok"] and info["code"] == "blocked"
     env.close()
 
@@ -263,24 +248,24 @@ def test_push_pop_and_phase_semantics() -> None:
     assert len(env.stack) == 1
     np.testing.assert_array_equal(obs["target_image"], obs["image"])  # the stack starts with the model
     _, pixel = _pixel(obs, 2, stud=False)
-    obs, _, _, _, _ = env.step(_action(Mode.DISASSEMBLE, button=0, click=pixel))
+    obs, _, _, _, _ = env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))
     assert not np.array_equal(obs["target_image"], obs["image"])
-    obs, _, _, _, info = env.step(_action(Mode.PUSH))
+    obs, _, _, _, info = env.step(blank_action(Mode.PUSH))
     assert info["ok"] and len(env.stack) == 2
     np.testing.assert_array_equal(obs["target_image"], obs["image"])
     assert obs["target_assembly"]["shape"][1] > 0 and obs["target_assembly"]["shape"][2] == 0
-    obs, reward, _, _, info = env.step(_action(Mode.PHASE))
+    obs, reward, _, _, info = env.step(blank_action(Mode.PHASE))
     assert info["ok"] and obs["phase"] == Phase.MAKE and len(env.scene) == 0 and reward == 0.0
     assert obs["image"].std(axis=(0, 1)).max() == 0  # an empty scene is plain background
-    _, _, _, _, info = env.step(_action(Mode.PHASE))
+    _, _, _, _, info = env.step(blank_action(Mode.PHASE))
     assert not info["ok"] and info["code"] == "wrong_phase"
     for expected in (1, 0):
-        obs, _, _, _, info = env.step(_action(Mode.POP))
+        obs, _, _, _, info = env.step(blank_action(Mode.POP))
         assert info["ok"] and len(env.stack) == expected
     assert not obs["target_image"].any()  # an empty stack shows zeros
-    _, _, _, _, info = env.step(_action(Mode.POP))
+    _, _, _, _, info = env.step(blank_action(Mode.POP))
     assert not info["ok"] and info["code"] == "empty_stack"
-    _, _, terminated, truncated, info = env.step(_action(Mode.DONE))
+    _, _, terminated, truncated, info = env.step(blank_action(Mode.DONE))
     assert info["ok"] and terminated and not truncated
     env.close()
 
@@ -289,24 +274,24 @@ def test_make_phase_rewards_sum_to_one_for_a_perfect_rebuild() -> None:
     env = _env()
     obs, _ = env.reset(options={"scene": _tower()})
     _, pixel = _pixel(obs, 2, stud=False)
-    rewards = [env.step(_action(Mode.DISASSEMBLE, button=0, click=pixel))[1]]
-    obs, _, _, _, _ = env.step(_action(Mode.PUSH))
+    rewards = [env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))[1]]
+    obs, _, _, _, _ = env.step(blank_action(Mode.PUSH))
     _, pixel = _pixel(obs, 1, stud=False)
-    rewards.append(env.step(_action(Mode.DISASSEMBLE, button=0, click=pixel))[1])
-    rewards.append(env.step(_action(Mode.PHASE))[1])
+    rewards.append(env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))[1])
+    rewards.append(env.step(blank_action(Mode.PHASE))[1])
     assert rewards == [0.0, 0.0, 0.0]
     brick = shape_by_name("brick_2x4").class_id
     red, blue = env.colors.index(4), env.colors.index(1)
-    obs, r1, _, _, info = env.step(_action(Mode.INSERT, shape=brick, color=red))  # lands at the origin
+    obs, r1, _, _, info = env.step(blank_action(Mode.INSERT, shape=brick, color=red))  # lands at the origin
     assert info["ok"] and np.allclose(env.scene[1].pose, np.eye(4))
-    obs, r2, _, _, info = env.step(_action(Mode.INSERT, shape=brick, color=blue))
+    obs, r2, _, _, info = env.step(blank_action(Mode.INSERT, shape=brick, color=blue))
     assert info["ok"]
     _, click = _pixel(obs, 2, stud=False)
     # Release on the stud under the one clicked: the same lattice position one brick lower.
     click_snap = int(obs["neg_snaps"][click[0], click[1], 1])
     target_stud = click_snap - 8  # brick_2x4: studs 0..7, anti-studs 8..15 at the same (x, z)
     release = snap_pixels(obs["pos_snaps"], 1, target_stud)[0]
-    _, r3, _, _, info = env.step(_action(Mode.ASSEMBLE, button=0, click=click, release=release))
+    _, r3, _, _, info = env.step(blank_action(Mode.ASSEMBLE, button=0, click=click, release=release))
     assert info["ok"], info["reason"]
     assert sum([r1, r2, r3]) == pytest.approx(1.0)
     env.close()
@@ -315,15 +300,15 @@ def test_make_phase_rewards_sum_to_one_for_a_perfect_rebuild() -> None:
 def test_truncation_rules() -> None:
     env = _env(max_steps=5, max_steps_without_instruction=None)
     env.reset(seed=0)
-    flags = [env.step(_action(Mode.POP))[3] for _ in range(5)]
+    flags = [env.step(blank_action(Mode.POP))[3] for _ in range(5)]
     assert flags == [False, False, False, False, True]
     env = _env(max_steps_without_instruction=2)
     env.reset(seed=0)
-    flags = [env.step(_action(Mode.DISASSEMBLE))[3] for _ in range(3)]
+    flags = [env.step(blank_action(Mode.DISASSEMBLE))[3] for _ in range(3)]
     assert flags == [False, False, True]
     env = _env(max_steps_unchanged=2, max_steps_without_instruction=None)
     env.reset(seed=0)
-    flags = [env.step(_action(Mode.DISASSEMBLE))[3] for _ in range(2)]
+    flags = [env.step(blank_action(Mode.DISASSEMBLE))[3] for _ in range(2)]
     assert flags == [False, True]
     env.close()
 
