@@ -1,59 +1,125 @@
-"""The `data` (make, info, export) and `demo` commands of `instructionet`."""
+"""The `data` (make, info, export, show) and `demo` commands of `instructionet`."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from common.data.reader import Dataset
+    from common.env.scenes import SceneSource
 
 DEMO_SPLITS = {"train": 64, "test": 16}
 DEMO_EXPORTS = 4
+_GIVE = "--dataset NAME (generated) or --path FILE.json (stored: a dataset JSON or its directory)"
+
+
+def _at_least(low: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= low, refused with a message naming the bound."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise ValueError(text) from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
+        return value
+
+    parse.__name__ = "int"  # argparse names the type in its "invalid int value: 'x'" message
+    return parse
+
+
+def _add_source(parser: argparse.ArgumentParser, positional: str) -> None:
+    """The dataset options of a reading command; `positional` ("path" or "name") keeps its old form."""
+    if positional == "path":
+        parser.add_argument("dataset_path", nargs="?", type=Path, metavar="PATH", help="same as --path")
+    else:
+        parser.add_argument("dataset_name", nargs="?", metavar="NAME", help="same as --dataset")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--dataset", metavar="NAME", help="a dataset generated on the fly: rc-2, rc-4, rc-8, rc-v"
+    )
+    group.add_argument(
+        "--path", type=Path, metavar="FILE", help="a stored dataset: its JSON or its directory"
+    )
+    parser.add_argument(
+        "--seed", type=_at_least(0), default=None, help="seed of a --dataset NAME (default 0)"
+    )
+
+
+def _source(args: argparse.Namespace) -> SceneSource:
+    """The scenes the dataset options name; DatasetError naming both options when they do not add up."""
+    from common.data.registry import DATASETS
+    from common.env.scenes import open_scenes
+    from common.errors import DatasetError
+
+    names = [n for n in (getattr(args, "dataset_name", None), args.dataset) if n is not None]
+    paths = [p for p in (getattr(args, "dataset_path", None), args.path) if p is not None]
+    if len(names) + len(paths) != 1:
+        raise DatasetError(f"give one dataset: {_GIVE}")
+    if paths:
+        if args.seed is not None:
+            raise DatasetError("--seed applies to --dataset NAME only: a stored dataset has its own seed")
+        return open_scenes(path=paths[0])
+    if names[0] not in DATASETS:
+        raise DatasetError(
+            f"unknown dataset {names[0]!r}; known datasets: {', '.join(DATASETS)} "
+            "(a stored dataset goes in --path FILE.json)"
+        )
+    return open_scenes(names[0], seed=args.seed or 0)
+
+
+def _check_out_dir(out: Path) -> None:
+    from common.errors import DatasetError
+
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out}: exists and is not a directory")
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
-    """Register `data make|info|export` and `demo`."""
+    """Register `data make|info|export|show` and `demo`."""
     data = subparsers.add_parser("data", help="generate, inspect and export datasets")
     data.set_defaults(group_parser=data)
     sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
 
     make = sub.add_parser("make", help="generate a dataset (shards + JSON)")
-    make.add_argument("name", help="dataset name, e.g. rc-2, rc-4, rc-8")
-    make.add_argument("--train", type=int, default=0, metavar="N", help="train scenes")
-    make.add_argument("--test", type=int, default=0, metavar="N", help="test scenes")
-    make.add_argument("--val", type=int, default=0, metavar="N", help="validation scenes")
+    make.add_argument("name", help="dataset name, e.g. rc-2, rc-4, rc-8, rc-v")
+    for split, what in (("train", "train"), ("test", "test"), ("val", "validation")):
+        make.add_argument(f"--{split}", type=_at_least(0), default=0, metavar="N", help=f"{what} scenes")
     make.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    make.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
-    make.add_argument("--shard-size", type=int, default=1000, metavar="K", help="scenes per shard")
-    make.add_argument("--workers", type=int, default=1, metavar="W", help="generator processes")
+    make.add_argument("--seed", type=_at_least(0), default=0, help="dataset seed (default 0)")
+    make.add_argument("--shard-size", type=_at_least(1), default=1000, metavar="K", help="scenes per shard")
+    make.add_argument("--workers", type=_at_least(1), default=1, metavar="W", help="generator processes")
     make.add_argument("--no-progress", action="store_true", help="no progress bar")
     make.set_defaults(func=_make)
 
     info = sub.add_parser("info", help="print a dataset's summary as JSON")
-    info.add_argument("dataset", type=Path, help="dataset JSON, or a directory holding one")
-    info.add_argument("--verify", action="store_true", help="also check every shard's sha256")
+    _add_source(info, "path")
+    info.add_argument("--verify", action="store_true", help="also check every shard's sha256 (--path)")
     info.set_defaults(func=_info)
 
     export = sub.add_parser("export", help="write scenes as individual LDraw files")
-    export.add_argument("dataset", type=Path, help="dataset JSON, or a directory holding one")
+    _add_source(export, "path")
     export.add_argument("--split", default="test", help="split to read (default test)")
-    export.add_argument("--start", type=int, default=0, help="first scene index (default 0)")
-    export.add_argument("--count", type=int, default=4, help="number of scenes (default 4)")
+    export.add_argument("--start", type=_at_least(0), default=0, help="first scene index (default 0)")
+    export.add_argument("--count", type=_at_least(1), default=4, help="number of scenes (default 4)")
     export.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     export.add_argument("--format", choices=("mpd", "ldr"), default="mpd", help="file kind (default mpd)")
     export.set_defaults(func=_export)
 
-    show = sub.add_parser("show", help="render generated scenes into one PNG picture grid")
-    show.add_argument("name", help="dataset name, e.g. rc-v (scenes as `data make` generates them)")
-    show.add_argument("--count", type=int, default=16, help="number of scenes (default 16)")
-    show.add_argument("--out", type=Path, required=True, metavar="PNG", help="output image")
-    show.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    show = sub.add_parser("show", help="render scenes into one PNG picture grid")
+    _add_source(show, "name")
+    show.add_argument("--count", type=_at_least(1), default=16, help="number of scenes (default 16)")
+    show.add_argument("--out", type=Path, required=True, metavar="PNG", help="output image (.png)")
     show.add_argument("--split", default="train", help="split whose scenes to draw (default train)")
-    show.add_argument("--size", type=int, default=256, metavar="PX", help="pixels per tile (default 256)")
+    show.add_argument(
+        "--size", type=_at_least(16), default=256, metavar="PX", help="pixels per tile (default 256)"
+    )
     show.set_defaults(func=_show)
 
     demo = subparsers.add_parser("demo", help="small RC-4 dataset + LDraw export, printed")
@@ -66,8 +132,11 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
 def _make(args: argparse.Namespace) -> int:
     from common.data.reader import Dataset
     from common.data.writer import write_dataset
+    from common.errors import DatasetError
 
     splits = {s: n for s, n in (("train", args.train), ("test", args.test), ("val", args.val)) if n}
+    if not splits:
+        raise DatasetError("nothing to generate: give --train, --test or --val a count >= 1")
     start = time.perf_counter()
     path = write_dataset(
         args.name,
@@ -94,40 +163,61 @@ def _print_made(ds: Dataset, seconds: float) -> None:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from common.data.reader import Dataset
+    from common.bricks.catalog import shape_by_name
+    from common.env.scenes import GENERATED_SPLIT_SIZES, GeneratedScenes, StoredScenes
+    from common.errors import DatasetError
 
-    ds = Dataset.open(args.dataset)
-    summary = ds.summary()
-    if args.verify:
-        ds.verify()
-        summary["verified"] = True
+    source = _source(args)
+    if isinstance(source, StoredScenes):
+        summary = source.dataset.summary()
+        if args.verify:
+            source.dataset.verify()
+            summary["verified"] = True
+    else:
+        if args.verify:
+            raise DatasetError(
+                f"--verify checks stored shards: give --path FILE.json, not --dataset {source.name}"
+            )
+        assert isinstance(source, GeneratedScenes)
+        summary = {
+            "name": source.name,
+            "generated": True,
+            "generator": source.generator.describe(),
+            "seed": source.seed,
+            "splits": {s: {"count": n} for s, n in GENERATED_SPLIT_SIZES.items()},
+            "class_labels": {s: shape_by_name(s).class_id for s in source.shapes},
+            "colors": list(source.colors),
+        }
     print(json.dumps(summary, indent=2))
     return 0
 
 
-def _export_scenes(ds_path: Path, split: str, start: int, count: int, out: Path, fmt: str) -> list[Path]:
+def _export_scenes(
+    source: SceneSource, split: str, start: int, count: int, out: Path, fmt: str
+) -> list[Path]:
     from common.data.layout import member_name
-    from common.data.reader import Dataset
     from common.errors import DatasetError
     from common.scene.ldraw import write_scene
 
-    ds = Dataset.open(ds_path)
-    if count < 0 or start < 0 or start + count > ds.count(split):
+    total = source.count(split)
+    if start + count > total:
         raise DatasetError(
-            f"cannot export scenes {start}..{start + count - 1} of split {split!r}: it has {ds.count(split)}"
+            f"cannot export scenes {start}..{start + count - 1} of split {split!r} of {source.name}: "
+            f"it has {total} scenes" + (f" (0..{total - 1})" if total else "")
         )
+    _check_out_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for index in range(start, start + count):
-        stem = member_name(ds.name, split, index).removesuffix(".mpd")
+        stem = member_name(source.name, split, index).removesuffix(".mpd")
         path = out / f"{stem}.{fmt}"
-        write_scene(ds.scene(split, index), path)
+        write_scene(source.scene(split, index), path)
         paths.append(path)
     return paths
 
 
 def _export(args: argparse.Namespace) -> int:
-    for path in _export_scenes(args.dataset, args.split, args.start, args.count, args.out, args.format):
+    for path in _export_scenes(_source(args), args.split, args.start, args.count, args.out, args.format):
         print(path)
     return 0
 
@@ -137,24 +227,29 @@ def _show(args: argparse.Namespace) -> int:
     import numpy as np
     from PIL import Image
 
-    from common.data.registry import generate_scene, generator_for
+    from common.env.scenes import GeneratedScenes
     from common.errors import DatasetError
     from common.render.camera import Camera
     from common.render.renderer import render_view
 
-    if args.count < 1 or args.size < 16:
-        raise DatasetError(f"need --count >= 1 and --size >= 16, got {args.count} and {args.size}")
-    gen, cols = generator_for(args.name), int(np.ceil(np.sqrt(args.count)))
+    if args.out.suffix.lower() != ".png" or args.out.is_dir():
+        raise DatasetError(f"--out {args.out}: give the path of a .png file")
+    source = _source(args)
+    total = source.count(args.split)
+    if args.count > total:
+        raise DatasetError(f"--count {args.count}: split {args.split!r} of {source.name} has {total} scenes")
+    cols = int(np.ceil(np.sqrt(args.count)))
     grid = np.full((-(-args.count // cols) * args.size, cols * args.size, 3), 255, dtype=np.uint8)
     for i in range(args.count):
-        scene = generate_scene(gen, args.seed, args.split, i)
+        scene = source.scene(args.split, i)
         r, c = divmod(i, cols)
         view = render_view(scene, Camera.for_scene(scene, args.size, args.size), size=args.size)
         grid[r * args.size : (r + 1) * args.size, c * args.size : (c + 1) * args.size] = view
     args.out.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(grid).save(args.out)
     height, width = grid.shape[:2]
-    print(f"{args.out}: {args.count} {args.name} {args.split} scenes (seed {args.seed}), {width}x{height} px")
+    seed = f" (seed {source.seed})" if isinstance(source, GeneratedScenes) else ""
+    print(f"{args.out}: {args.count} {source.name} {args.split} scenes{seed}, {width}x{height} px")
     return 0
 
 
@@ -162,12 +257,13 @@ def _demo(args: argparse.Namespace) -> int:
     from common.bricks.colors import color
     from common.data.reader import Dataset
     from common.data.writer import write_dataset
+    from common.env.scenes import open_scenes
     from common.scene.ldraw import read_scene
 
     start = time.perf_counter()
     path = write_dataset("rc-4", args.out, DEMO_SPLITS, seed=0, shard_size=1000, progress=False)
     _print_made(Dataset.open(path), time.perf_counter() - start)
-    files = _export_scenes(path, "test", 0, DEMO_EXPORTS, args.out / "ldraw", "ldr")
+    files = _export_scenes(open_scenes(path=path), "test", 0, DEMO_EXPORTS, args.out / "ldraw", "ldr")
     print(f"exported {len(files)} test scenes as LDraw (open them in LeoCAD, LDView or BrickLink Studio):")
     for file in files:
         print(f"  {file}")

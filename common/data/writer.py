@@ -95,9 +95,10 @@ def _check_arguments(
     check_seed(seed)
     if shard_size < 1 or workers < 1:
         raise DatasetError(f"shard_size and workers must be >= 1, got {shard_size} and {workers}")
-    for path in (out_dir, out_dir / name):
-        if path.exists() and not path.is_dir():
-            raise DatasetError(f"{path}: exists and is not a directory")
+    shard_dir = out_dir / name
+    existing = next(p for p in (shard_dir, *shard_dir.parents) if p.exists())
+    if not existing.is_dir():
+        raise DatasetError(f"{existing}: exists and is not a directory (wanted {shard_dir} for the shards)")
     return gen
 
 

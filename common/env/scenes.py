@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Protocol
 
 from common.data.reader import Dataset
-from common.data.registry import DATASETS, generate_scene, generator_for, split_id
+from common.data.registry import DATASETS, check_index, check_seed, generate_scene, generator_for, split_id
 from common.errors import DatasetError
 from common.scene.scene import Scene
 
@@ -38,10 +38,10 @@ class GeneratedScenes:
 
     def __init__(self, name: str, seed: int = 0) -> None:
         self.name = name
-        self.seed = seed
-        self._generator = generator_for(name)
-        self.colors = self._generator.colors
-        self.shapes = self._generator.shapes
+        self.seed = check_seed(seed)
+        self.generator = generator_for(name)
+        self.colors = self.generator.colors
+        self.shapes = self.generator.shapes
 
     def count(self, split: str) -> int:
         """Number of scenes in a split (LTRON's sizes)."""
@@ -50,35 +50,53 @@ class GeneratedScenes:
 
     def scene(self, split: str, index: int) -> Scene:
         """Generate scene `index` of a split."""
-        if not 0 <= index < self.count(split):
-            raise DatasetError(f"{self.name}: index {index} out of range for split {split!r}")
-        return generate_scene(self._generator, self.seed, split, index)
+        index = check_index(self.name, split, index, self.count(split))
+        return generate_scene(self.generator, self.seed, split, index)
 
 
 class StoredScenes:
     """A dataset written to shards: streamed with random access, never loaded whole."""
 
     def __init__(self, path: str | Path) -> None:
-        self._dataset = Dataset.open(path)
-        self.name = self._dataset.name
-        self.colors = self._dataset.colors
-        self.shapes = tuple(self._dataset.class_labels)
+        self.dataset = Dataset.open(path)
+        self.name = self.dataset.name
+        self.colors = self.dataset.colors
+        self.shapes = tuple(self.dataset.class_labels)
 
     def count(self, split: str) -> int:
         """Number of scenes in a split."""
-        return self._dataset.count(split)
+        return self.dataset.count(split)
 
     def scene(self, split: str, index: int) -> Scene:
         """Read scene `index` of a split."""
-        return self._dataset.scene(split, index)
+        return self.dataset.scene(split, index)
 
 
-def open_scenes(dataset: str, seed: int = 0) -> SceneSource:
-    """A stored dataset when `dataset` is an existing path, else a generated one by name."""
-    if Path(dataset).exists():
-        return StoredScenes(dataset)
+_WHAT = f"a dataset name ({', '.join(DATASETS)}) or the path of a stored dataset (its JSON or its directory)"
+
+
+def open_scenes(dataset: str | None = None, seed: int = 0, path: str | Path | None = None) -> SceneSource:
+    """The scenes of a generated dataset by name, or of a stored one by path; give one of the two.
+
+    Args:
+        dataset: a name of DATASETS, generated on demand with `seed`. For compatibility an existing
+            path is accepted here too; a name always wins, so a folder called ``rc-4`` (the shard
+            folder `data make` writes) cannot hide the generated rc-4.
+        seed: the generated dataset's seed (a stored dataset has its own).
+        path: a stored dataset: its JSON, or the directory holding exactly one.
+
+    Raises:
+        DatasetError: both or neither given, an unknown name that is no existing path, or any error
+            opening the stored dataset.
+    """
+    if path is not None:
+        if dataset is not None:
+            raise DatasetError(f"give {_WHAT}, not both (got {dataset!r} and {str(path)!r})")
+        return StoredScenes(path)
+    if dataset is None:
+        raise DatasetError(f"give {_WHAT}")
     if dataset in DATASETS:
         return GeneratedScenes(dataset, seed)
-    raise DatasetError(
-        f"dataset {dataset!r} is neither an existing dataset path nor a known name ({', '.join(DATASETS)})"
-    )
+    if Path(dataset).exists():
+        return StoredScenes(dataset)
+    raise DatasetError(f"dataset {dataset!r} is neither a known name nor an existing path; give {_WHAT}")
