@@ -186,11 +186,31 @@ def test_unknown_name_and_split(tmp_path: Path, made: Path) -> None:
     assert set(DATASETS) >= {"rc-2", "rc-4", "rc-8"}
 
 
-@pytest.mark.parametrize("kwargs", [{"splits": {"train": -1}}, {"splits": {"train": 0}}, {"shard_size": 0}])
-def test_bad_write_arguments(tmp_path: Path, kwargs: dict) -> None:
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"splits": {"train": -1}},
+        {"splits": {"train": 0}},
+        {"shard_size": 0},
+        {"workers": 0},
+        {"seed": -1},
+        {"splits": {"dev": 1}},
+    ],
+)
+def test_bad_write_arguments_create_nothing(tmp_path: Path, kwargs: dict) -> None:
     args: dict = {"splits": {"train": 1}, "progress": False} | kwargs
     with pytest.raises(DatasetError):
-        write_dataset("rc-2", tmp_path, **args)
+        write_dataset("rc-2", tmp_path / "out", **args)
+    assert not (tmp_path / "out").exists()
+
+
+def test_output_that_is_a_file(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(DatasetError, match=r"file: exists and is not a directory"):
+        write_dataset("rc-2", tmp_path / "file" / "below", {"train": 1}, progress=False)
+    (tmp_path / "rc-2").write_text("x")
+    with pytest.raises(DatasetError, match=r"rc-2: exists and is not a directory"):
+        write_dataset("rc-2", tmp_path, {"train": 1}, progress=False)
 
 
 @pytest.mark.parametrize("index", [-1, 5, 10**9])
