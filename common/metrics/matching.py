@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from common.bricks.catalog import shape_by_id
-from common.bricks.rotations import inverse_rigid
+from common.metrics import paper
+from common.metrics.voting import candidates
 from common.scene.assembly import Assembly
+
+Mode = Literal["fixed", "paper"]
+""""fixed": the corrected rules (default); "paper": LTRON's rules, to compare with published numbers."""
 
 POSITION_TOLERANCE = 1.0
 """LDU: matched bricks' origins agree within this distance (LTRON's value)."""
@@ -55,6 +61,35 @@ _Key = tuple[int, int, int, int, int]
 _OFFSETS = [(0, 0, 0)] + [
     (x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if x or y or z
 ]
+_PoseTest = Callable[[int, np.ndarray, np.ndarray], bool]
+
+
+@dataclass(frozen=True)
+class _Rules:
+    """What differs between the modes: the pose test, the vote rotations, raw-pose proposals only."""
+
+    pose_test: _PoseTest
+    vote_rotations: Callable[[int], np.ndarray]
+    ltron_search: bool
+    """Propose from raw poses only and settle ties by LTRON's search order, as LTRON does."""
+
+
+_RULES: dict[str, _Rules] = {
+    "fixed": _Rules(poses_match, _symmetries, ltron_search=False),
+    # Votes over every rotation LTRON's pose test accepts keep the bound on matches valid.
+    "paper": _Rules(paper.poses_match, paper.accepted_rotations, ltron_search=True),
+}
+
+
+def _ltron_shape_order(pred: Assembly, exclude_pred: set[int] | frozenset[int]) -> dict[int, int]:
+    """Shape -> place in LTRON's search, which visits the prediction's rarest shapes first.
+
+    The same numpy sort, so equally common shapes come in the same order too.
+    """
+    shapes = pred.shape.copy()
+    shapes[list(exclude_pred)] = 0
+    unique, counts = np.unique(shapes, return_counts=True)
+    return {int(s): i for i, s in enumerate(unique[np.argsort(counts)].tolist())}
 
 
 def _cells(positions: np.ndarray) -> list[list[int]]:
@@ -72,7 +107,12 @@ def _target_index(target: Assembly, gs: np.ndarray) -> dict[_Key, list[int]]:
 
 
 def _greedy(
-    pred: Assembly, target: Assembly, t: np.ndarray, ps: np.ndarray, index: dict[_Key, list[int]]
+    pred: Assembly,
+    target: Assembly,
+    t: np.ndarray,
+    ps: np.ndarray,
+    index: dict[_Key, list[int]],
+    pose_test: _PoseTest = poses_match,
 ) -> dict[int, int]:
     """One-to-one pairs under transform t, each target used once, looked up in the target index."""
     moved = np.einsum("ij,njk->nik", t, pred.pose[ps])
@@ -85,7 +125,7 @@ def _greedy(
             bucket = index.get((shape, color, x + dx, y + dy, z + dz))
             found = (
                 next(
-                    (g for g in bucket if g not in used and poses_match(shape, moved[k], target.pose[g])),
+                    (g for g in bucket if g not in used and pose_test(shape, moved[k], target.pose[g])),
                     None,
                 )
                 if bucket
@@ -98,56 +138,21 @@ def _greedy(
     return pairs
 
 
-def _candidate_transforms(
-    pred: Assembly, target: Assembly, ps: np.ndarray, gs: np.ndarray
-) -> list[tuple[int, np.ndarray]]:
-    """(votes, transform) proposed by same-(shape, colour) pairs, most-voted first.
-
-    Each predicted brick votes once per transform, so the votes bound the matches a transform can get.
-    All pair transforms of one kind are computed in one einsum and counted with np.unique.
-    """
-    keys, transforms = [], []
-    kinds_g = np.stack([target.shape[gs], target.color[gs]], axis=1)
-    for shape_id, color_id in np.unique(np.stack([pred.shape[ps], pred.color[ps]], axis=1), axis=0).tolist():
-        p_ids = ps[(pred.shape[ps] == shape_id) & (pred.color[ps] == color_id)]
-        g_ids = gs[(kinds_g[:, 0] == shape_id) & (kinds_g[:, 1] == color_id)]
-        if len(g_ids) == 0:
-            continue
-        sym = np.tile(np.eye(4), (len(_symmetries(shape_id)), 1, 1))
-        sym[:, :3, :3] = _symmetries(shape_id)
-        inv_p = np.stack([inverse_rigid(pred.pose[i]) for i in p_ids.tolist()])
-        # t[a, b, s] = target_pose[b] @ S[s] @ inverse(pred_pose[a])
-        t = np.einsum("bij,sjk,akl->absil", target.pose[g_ids], sym, inv_p).reshape(len(p_ids), -1, 4, 4)
-        # Quantise: lattice poses give exact keys; the 1-LDU grid absorbs float dust.
-        q = np.concatenate(
-            [
-                np.round(t[..., :3, :3] * 1000).reshape(*t.shape[:2], 9),
-                np.round(t[..., :3, 3]).reshape(*t.shape[:2], 3),
-            ],
-            axis=-1,
-        ).astype(np.int64)
-        owner = np.broadcast_to(p_ids[:, None, None], (*q.shape[:2], 1))
-        keys.append(np.concatenate([owner, q], axis=-1).reshape(-1, 13))
-        transforms.append(t.reshape(-1, 4, 4))
-    if not keys:
-        return []
-    all_keys, all_t = np.concatenate(keys), np.concatenate(transforms)
-    # One vote per (predicted brick, transform): dedupe with the owner column, then count without it.
-    owned, first = np.unique(all_keys, axis=0, return_index=True)
-    uniq, inverse, counts = np.unique(owned[:, 1:], axis=0, return_inverse=True, return_counts=True)
-    example = np.zeros(len(uniq), np.int64)
-    example[inverse.ravel()] = first
-    order = np.argsort(-counts, kind="stable")
-    return [(int(counts[i]), all_t[example[i]]) for i in order.tolist()]
-
-
-def _preference(t: np.ndarray, pairs: dict[int, int]) -> tuple[bool, int]:
+def _preference(t: np.ndarray, pairs: dict[int, int]) -> tuple[bool, int, float, float]:
     """Tie-break key between transforms that match equally many bricks (smaller wins).
 
-    The identity first, then the transform that keeps the oldest (lowest-id) predicted brick in
-    place, so a newly added brick never moves the frame the rest of the assembly is judged in.
+    The identity first; then the transform that keeps the oldest (lowest-id) predicted brick in
+    place, so a newly added brick never moves the frame the rest of the assembly is judged in; then
+    the one closest to the identity, in rotation angle and then in translation, so a symmetric
+    model is not judged turned half around when it also matches as placed.
     """
-    return (bool(np.abs(t - _IDENTITY).max() > 1e-6), min(pairs))
+    rotation_gap = round(3.0 - float(np.trace(t[:3, :3])), 6)  # 0 for no rotation, 4 for a half turn
+    return (
+        bool(np.abs(t - _IDENTITY).max() > 1e-6),
+        min(pairs),
+        rotation_gap,
+        round(float(np.linalg.norm(t[:3, 3])), 6),
+    )
 
 
 def match_assemblies(
@@ -157,36 +162,50 @@ def match_assemblies(
     exclude_pred: set[int] | frozenset[int] = frozenset(),
     exclude_target: set[int] | frozenset[int] = frozenset(),
     tie_break: bool = True,
+    mode: Mode = "fixed",
 ) -> Matching:
     """The rigid transform aligning the most (shape, colour, pose) pairs, and its one-to-one pairs.
 
     Args:
         transform: evaluate only this transform (e.g. the identity, as the expert does).
         exclude_pred, exclude_target: instance ids to leave out (used by the edit distance).
-        tie_break: resolve ties between equally good transforms (identity, then lowest id) rather
-            than keeping the first found; the edit distance's later rounds skip it for speed.
+        tie_break: resolve ties between equally good transforms (see `_preference`) rather than
+            keeping the first found; the edit distance's later rounds skip it for speed.
+        mode: "paper" uses LTRON's pose test (`common.metrics.paper`), proposes transforms from
+            raw poses only and, among transforms matching equally many bricks, takes the one
+            LTRON's search meets first, as LTRON does.
 
-    Candidates come from voting: every same-kind pair and symmetry proposes
-    T = pose_target @ S @ inverse(pose_pred); candidates are verified by greedy matching against a
-    position hash, most-voted first, until the votes left cannot beat the best. Ties go to the
-    identity, then to the transform that matches the lowest predicted id. This replaces LTRON's
-    O(N^2) loop that rebuilt a KD-tree per candidate.
+    Candidates come from voting (`common.metrics.voting`): every same-kind pair and symmetry
+    proposes T = pose_target @ S @ inverse(pose_pred); candidates are verified by greedy matching
+    against a position hash, most-voted first, until the votes left cannot beat the best. This
+    replaces LTRON's O(N^2) loop that rebuilt a KD-tree per candidate.
+
+    Raises:
+        MatchingTooLarge: too many same-kind pairs to vote with (see `voting.MAX_PROPOSALS`).
     """
+    rules = _RULES[mode]
     ps = np.array([i for i in pred.instance_ids.tolist() if i not in exclude_pred], dtype=np.int64)
     gs = np.array([i for i in target.instance_ids.tolist() if i not in exclude_target], dtype=np.int64)
     if len(ps) == 0 or len(gs) == 0:
         return Matching({}, np.eye(4) if transform is None else transform)
     index = _target_index(target, gs)
     if transform is not None:
-        return Matching(_greedy(pred, target, transform, ps, index), transform)
-    best, best_key = Matching({}, np.eye(4)), (True, 0)
-    for votes, t in _candidate_transforms(pred, target, ps, gs):
-        if votes < len(best) or (votes == len(best) and (not tie_break or not best_key[0])):
+        return Matching(_greedy(pred, target, transform, ps, index, rules.pose_test), transform)
+    order = _ltron_shape_order(pred, exclude_pred) if rules.ltron_search else None
+    best, best_key = Matching({}, np.eye(4)), (True, 0, 0.0, 0.0)
+    for candidate in candidates(pred, target, ps, gs, rules.vote_rotations, order):
+        if candidate.votes < len(best) or (
+            candidate.votes == len(best) and not rules.ltron_search and (not tie_break or not best_key[0])
+        ):
             break  # votes bound the matches; a tie cannot beat an identity best (or is not wanted)
-        pairs = _greedy(pred, target, t, ps, index)
+        pairs = _greedy(pred, target, candidate.transform, ps, index, rules.pose_test)
         if not pairs:
             continue
-        key = _preference(t, pairs)
+        key = (
+            (False, candidate.order, 0.0, 0.0)
+            if rules.ltron_search
+            else _preference(candidate.transform, pairs)
+        )
         if len(pairs) > len(best) or (len(pairs) == len(best) and key < best_key):
-            best, best_key = Matching(pairs, t), key
+            best, best_key = Matching(pairs, candidate.transform), key
     return best

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import asdict, dataclass
-from typing import Literal
 
-from common.metrics.matching import match_assemblies
+from common.metrics.matching import Mode, match_assemblies
 from common.scene.assembly import Assembly
 
-Mode = Literal["fixed", "paper"]
+__all__ = ["Mode", "Scores", "edit_distance", "f1", "f1_assembly", "f1_bricks", "f1_edges", "score"]
 
 
 @dataclass(frozen=True)
@@ -26,16 +25,20 @@ class Scores:
         return asdict(self)
 
 
-def f1(tp: int, fp: int, fn: int) -> float:
-    """F1 from counts; 1.0 when there is nothing to find and nothing found, 0 when p + r = 0."""
+def f1(tp: int, fp: int, fn: int, mode: Mode = "fixed") -> float:
+    """F1 from counts: 0 when p + r = 0; 1.0 when there is nothing to find and nothing found.
+
+    In "paper" mode that last case is 0, as in LTRON, whose precision and recall are 0 then (so a
+    one-brick target, which has no edges, scores F1e 0 there).
+    """
     if tp + fp + fn == 0:
-        return 1.0
+        return 1.0 if mode == "fixed" else 0.0
     p = tp / (tp + fp) if tp + fp else 0.0
     r = tp / (tp + fn) if tp + fn else 0.0
     return 2 * p * r / (p + r) if p + r else 0.0
 
 
-def f1_bricks(pred: Assembly, target: Assembly) -> float:
+def f1_bricks(pred: Assembly, target: Assembly, mode: Mode = "fixed") -> float:
     """F1b: F1 over the multisets of (shape, colour), ignoring pose."""
 
     def bag(a: Assembly) -> Counter[tuple[int, int]]:
@@ -44,20 +47,20 @@ def f1_bricks(pred: Assembly, target: Assembly) -> float:
 
     p, g = bag(pred), bag(target)
     tp = sum((p & g).values())
-    return f1(tp, sum(p.values()) - tp, sum(g.values()) - tp)
+    return f1(tp, sum(p.values()) - tp, sum(g.values()) - tp, mode)
 
 
-def f1_assembly(pred: Assembly, target: Assembly, matched: int | None = None) -> float:
+def f1_assembly(pred: Assembly, target: Assembly, matched: int | None = None, mode: Mode = "fixed") -> float:
     """F1a: F1 of the bricks matched under the single best rigid transform.
 
     Args:
         matched: the size of that matching when already known (the edit distance computes it first).
     """
-    tp = len(match_assemblies(pred, target)) if matched is None else matched
-    return f1(tp, len(pred) - tp, len(target) - tp)
+    tp = len(match_assemblies(pred, target, mode=mode)) if matched is None else matched
+    return f1(tp, len(pred) - tp, len(target) - tp, mode)
 
 
-def edit_distance(pred: Assembly, target: Assembly) -> tuple[int, dict[int, int], int]:
+def edit_distance(pred: Assembly, target: Assembly, mode: Mode = "fixed") -> tuple[int, dict[int, int], int]:
     """AED, the correspondence it builds (pred id -> target id), and the size of its first matching.
 
     The first alignment is free; every further rigid group that must be moved costs one edit; each
@@ -70,7 +73,9 @@ def edit_distance(pred: Assembly, target: Assembly) -> tuple[int, dict[int, int]
     edits = -1  # the first, global alignment is free
     first = -1
     while True:
-        m = match_assemblies(pred, target, exclude_pred=used_p, exclude_target=used_g, tie_break=first < 0)
+        m = match_assemblies(
+            pred, target, exclude_pred=used_p, exclude_target=used_g, tie_break=first < 0, mode=mode
+        )
         first = len(m) if first < 0 else first
         if not m.pairs:
             break
@@ -101,17 +106,22 @@ def f1_edges(pred: Assembly, target: Assembly, correspondence: dict[int, int], m
         mapped.add((min(ma, mb), max(ma, mb)) if mode == "fixed" else (ma, mb))
     truth = pairs(target)
     tp = len(mapped & truth)
-    return f1(tp, len(mapped) - tp, len(truth) - tp)
+    return f1(tp, len(mapped) - tp, len(truth) - tp, mode)
 
 
 def score(pred: Assembly, target: Assembly, mode: Mode = "fixed") -> Scores:
-    """All four metrics of a predicted assembly against its target."""
+    """All four metrics of a predicted assembly against its target.
+
+    Raises:
+        ValueError: an unknown mode.
+        MatchingTooLarge: too many same-kind brick pairs to match (see `voting.MAX_PROPOSALS`).
+    """
     if mode not in ("fixed", "paper"):
         raise ValueError(f"mode must be 'fixed' or 'paper', got {mode!r}")
-    aed, correspondence, first = edit_distance(pred, target)
+    aed, correspondence, first = edit_distance(pred, target, mode)
     return Scores(
-        f1b=f1_bricks(pred, target),
+        f1b=f1_bricks(pred, target, mode),
         f1e=f1_edges(pred, target, correspondence, mode),
-        f1a=f1_assembly(pred, target, matched=first),
+        f1a=f1_assembly(pred, target, matched=first, mode=mode),
         aed=float(aed),
     )

@@ -111,3 +111,16 @@ def test_statistics_missing_brick_costs_three() -> None:
     pred = _scene(("brick_2x4", 4, _at(0, 0)))
     stats = match_statistics(pred.assembly(), target.assembly())
     assert stats.false_negatives == [2] and stats.error == 3
+
+
+@pytest.mark.parametrize("name", ["brick_2x4", "plate_2x2", "brick_1x2"])
+@pytest.mark.parametrize("x", [-60.0, 20.0, 140.0])
+def test_symmetric_ties_prefer_the_transform_closest_to_the_identity(name: str, x: float) -> None:
+    # A symmetric brick moved (not turned): shifting it back and also turning it half about its own
+    # origin match it equally well; the unturned transform must win, or a rebuilt model comes out
+    # judged turned half around.
+    target = _scene((name, 4, _at(0, 0)), (name, 4, _at(0, 48)))
+    pred = _scene((name, 4, _at(x, 8)), (name, 4, _at(x, 56)))
+    m = match_assemblies(pred.assembly(), target.assembly())
+    assert len(m) == 2
+    np.testing.assert_allclose(m.transform[:3, :3], np.eye(3), atol=1e-9)
