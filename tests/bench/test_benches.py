@@ -14,6 +14,14 @@ CONTRACTS = {
     "env_step": {"rc8_valid_steps_per_s", "rc8_random_steps_per_s"},
     "expert": {"rc8_label_ms", "rcv_label_ms"},
     "metrics": {"rcv_metrics_ms"},
+    "expert_solve": {
+        "rc2_success",
+        "rc4_success",
+        "rc8_success",
+        "rcv_success",
+        "rc4_random25_success",
+        "rc8_random25_success",
+    },
 }
 
 
