@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import itertools
+import warnings
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from common.scene.ldraw import (
     PartRef,
     format_ldraw,
     parse_ldraw,
+    read_assembly,
     read_scene,
     scene_from_text,
     scene_to_text,
@@ -373,3 +375,63 @@ def test_scene_errors_name_file_line_and_problem(tmp_path, part_line: str, probl
         read_scene(path)
     assert str(info.value).startswith(f"{path}:3: ")
     assert problem in str(info.value)
+
+
+def test_read_assembly_equals_the_scene_assembly_without_building_a_scene(tmp_path, monkeypatch) -> None:
+    text = (
+        f"1 4 0 0 0 {IDENTITY} 3001.dat\n1 1 0 -24 0 {IDENTITY} 3001.dat\n"
+        f"1 14 -20 -32 0 {IDENTITY} 3003.dat\n1 2 200 0 0 0 0 1 0 1 0 -1 0 0 3004.dat\n"
+    )
+    path = tmp_path / "m.ldr"
+    path.write_text(text)
+    expected = scene_from_text(text, str(path)).assembly()
+    monkeypatch.setattr("common.scene.scene.Scene.__init__", lambda *a, **k: pytest.fail("built a scene"))
+    got = read_assembly(path)
+    assert got.equals(expected) and len(got.edges[0]) > 0
+
+
+def test_read_assembly_limits(tmp_path) -> None:
+    path = tmp_path / "m.ldr"
+    path.write_text(f"1 4 0 0 0 {IDENTITY} 3001.dat\n" * 3)
+    assert len(read_assembly(path, max_parts=3)) == 3
+    with pytest.raises(LDrawError, match=r"m\.ldr:3: the model has more than 2 parts"):
+        read_assembly(path, max_parts=2)
+    with pytest.raises(LDrawError, match=r"m\.ldr: the file is larger than the limit of 10 bytes"):
+        read_assembly(path, max_bytes=10)
+
+
+def test_submodels_count_towards_the_part_limit() -> None:
+    text = "0 FILE main.ldr\n" + f"1 4 0 0 0 {IDENTITY} sub.ldr\n" * 3 + "0 FILE sub.ldr\n"
+    text += f"1 16 0 0 0 {IDENTITY} 3001.dat\n" * 2
+    with pytest.raises(LDrawError, match=r"m\.mpd:7: the model has more than 5 parts"):
+        parse_ldraw(text, "m.mpd", max_parts=5)
+
+
+@pytest.mark.parametrize(
+    ("line", "problem"),
+    [
+        (f"1 4 1e308 0 0 {IDENTITY} 3001.dat", "field x = '1e308' is beyond the 1e+06 LDU limit"),
+        (f"1 4 0 -1000001 0 {IDENTITY} 3001.dat", "field y = '-1000001' is beyond"),
+        (
+            "1 4 0 0 0 1e308 0 0 0 1 0 0 0 1 3001.dat",
+            "the matrix a..i is not a rotation: field a = '1e308' is not in [-1, 1]",
+        ),
+    ],
+)
+def test_out_of_range_numbers_are_errors_without_warnings(line: str, problem: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(LDrawError) as info:
+            parse_ldraw(line, "far.ldr")
+    assert str(info.value).startswith(f"far.ldr:1: {problem}")
+
+
+def test_binary_text_is_refused_and_excerpts_are_escaped_and_short() -> None:
+    with pytest.raises(LDrawError, match=r"^b\.ldr: not a text file \(it contains NUL bytes\)"):
+        parse_ldraw("1 4\x00\x01\x02", "b.ldr")
+    with pytest.raises(LDrawError) as info:
+        parse_ldraw("\x1b[2J" + "x" * 100 + "\n", "b.ldr")
+    assert (
+        str(info.value)
+        == "b.ldr:1: unknown line type '\\x1b[2Jxxxxxxxxxxxxxxxxxxxx...' (LDraw line types are 0-5)"
+    )
