@@ -100,6 +100,7 @@ VEHICLE_COLORS: tuple[int, ...] = tuple(
 )
 """Every LDraw colour a vehicle may use."""
 
+
 @dataclass(frozen=True)
 class VehicleConfig:
     """Parameters of the RC-Vehicles generator.
@@ -111,6 +112,13 @@ class VehicleConfig:
         rotor: allow the helicopter rotor roof ornament.
         bumper: probability of a headlight bumper (LTRON: 0.5; lower here to bring the mean size to ~31).
         roof_stickouts: probability of clip-plate stickouts on the roof (LTRON: 0.5; lowered likewise).
+        lower_wings: probability of a lower-wing layer (LTRON: 0.4).
+        wide_body: probability that the body widens from 2 to 4 studs (LTRON: 0.75; fewer 4-wide
+            bodies bring the mean size to the paper's ~31, docs/vehicles.md).
+        body_heights: probabilities of a lower body 1, 3, 6 or 9 plates high (LTRON: .1 .6 .2 .1;
+            more tall bodies here keep the large vehicles that fewer wide bodies would lose).
+        chassis_lengths: probabilities of a chassis 4, 6, 8, 10 or 12 studs long (LTRON: uniform;
+            more of the shortest and longest here, for the same reason: a wider spread of sizes).
     """
 
     min_bricks: int = 19
@@ -119,6 +127,10 @@ class VehicleConfig:
     rotor: bool = True
     bumper: float = 0.3
     roof_stickouts: float = 0.3
+    lower_wings: float = 0.4
+    wide_body: float = 0.4
+    body_heights: tuple[float, float, float, float] = (0.1, 0.5, 0.2, 0.2)
+    chassis_lengths: tuple[float, float, float, float, float] = (0.25, 0.2, 0.15, 0.15, 0.25)
 
     def __post_init__(self) -> None:
         if not 1 <= self.min_bricks <= self.max_bricks:
@@ -406,8 +418,8 @@ class _Body:
     """Current top of the body, in plates."""
 
 
-def _chassis(b: _Builder, palette: Sequence[int]) -> tuple[_Body, tuple[int, int], str]:
-    length = b.choose((4, 6, 8, 10, 12))
+def _chassis(b: _Builder, cfg: VehicleConfig, palette: Sequence[int]) -> tuple[_Body, tuple[int, int], str]:
+    length = b.choose((4, 6, 8, 10, 12), cfg.chassis_lengths)
     z1, z2 = -length // 2, length // 2
     b.fill(-1, 1, 0, 1, z1, z2, b.color_from(palette))
     rear = b.choose(range(z1, -1))
@@ -436,7 +448,9 @@ def _index(shape: str, kind: str, polarity: Polarity) -> int:
     return next(s.index for s in shape_by_name(shape).snaps if s.kind == kind and s.polarity == polarity)
 
 
-def _fenders(b: _Builder, palette: Sequence[int], body: _Body, axles: tuple[int, int], tire: str) -> None:
+def _fenders(
+    b: _Builder, cfg: VehicleConfig, palette: Sequence[int], body: _Body, axles: tuple[int, int], tire: str
+) -> None:
     color = b.color_from(palette)
     if tire in ("tire_medium", "tire_large"):  # LTRON raises the chassis for the large tyres
         b.fill(body.x1, body.x2, body.top, body.top + 1, body.z1, body.z2, color)
@@ -447,7 +461,7 @@ def _fenders(b: _Builder, palette: Sequence[int], body: _Body, axles: tuple[int,
             b.add("fender_2x4", color, _pose(0.0, (body.top + 2) * PLATE_HEIGHT, (z + 1) * STUD_PITCH))
     b.fill(body.x1, body.x2, body.top, body.top + 1, body.z1, body.z2, color)
     body.top += 1
-    if b.choose((False, True), (0.25, 0.75)):
+    if b.choose((False, True), (1.0 - cfg.wide_body, cfg.wide_body)):
         body.x1, body.x2 = -2, 2
     b.fill(body.x1, body.x2, body.top, body.top + 1, body.z1, body.z2, color)
     body.top += 1
@@ -632,16 +646,16 @@ def _roof(b: _Builder, cfg: VehicleConfig, palette: Sequence[int], body: _Body, 
 def _vehicle(b: _Builder, cfg: VehicleConfig) -> None:
     count = b.choose((1, 2, 3, 4, 5), (0.05, 0.35, 0.35, 0.2, 0.05), color=True)
     palette = [b.choose(RCV_BODY_COLORS, color=True) for _ in range(count)]
-    body, axles, tire = _chassis(b, palette)
-    _fenders(b, palette, body, axles, tire)
+    body, axles, tire = _chassis(b, cfg, palette)
+    _fenders(b, cfg, palette, body, axles, tire)
     body_color = b.color_from(palette)
-    if b.choose((False, True), (0.6, 0.4)):
+    if b.choose((False, True), (1.0 - cfg.lower_wings, cfg.lower_wings)):
         _lower_wings(b, palette, body, body_color)
         b.fill(body.x1, body.x2, body.top, body.top + 1, body.z1, body.z2, body_color)
         body.top += 1
     if b.choose((False, True), (1.0 - cfg.bumper, cfg.bumper)):
         _bumper(b, palette, body, body_color)
-    height = b.choose((1, 3, 6, 9), (0.1, 0.6, 0.2, 0.1))
+    height = b.choose((1, 3, 6, 9), cfg.body_heights)
     b.stack(body.x1, body.x2, body.top, body.top + height, body.z1, body.z2, body_color)
     body.top += height
     body.z1 += b.choose(range(body.z2 - body.z1 - 3))  # hood setback

@@ -75,6 +75,16 @@ def test_brick_counts(vehicles: list[tuple[Scene, float, float]]) -> None:
     assert max(counts) - min(counts) >= 15  # varied sizes
 
 
+def test_size_distribution_is_near_the_papers() -> None:
+    # The paper: 19..73 bricks, mean about 31. 300 dataset scenes give the mean to about +-0.45
+    # (docs/vehicles.md has 1000); the grammar's parameters, not the redraw bounds, set it.
+    gen = generator_for("rc-v")
+    counts = np.array([len(generate_scene(gen, 0, "train", i)) for i in range(300)])
+    assert counts.min() >= 19 and counts.max() <= 73
+    assert 30.0 <= counts.mean() <= 32.5
+    assert np.percentile(counts, 5) <= 23 and counts.max() >= 50  # small and large vehicles both
+
+
 def test_ids_follow_insertion_order(vehicles: list[tuple[Scene, float, float]]) -> None:
     for scene in _scenes(vehicles):
         assert [inst.id for inst in scene.instances()] == list(range(1, len(scene) + 1))
