@@ -22,15 +22,12 @@ def _at_least(low: int) -> Callable[[str], int]:
     """An argparse type: an integer >= low, refused with a message naming the bound."""
 
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise ValueError(text) from None
+        value = int(text)  # a ValueError is argparse's "invalid int value: 'x'"
         if value < low:
             raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
         return value
 
-    parse.__name__ = "int"  # argparse names the type in its "invalid int value: 'x'" message
+    parse.__name__ = "int"  # the type name argparse puts in that message
     return parse
 
 
