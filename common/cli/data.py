@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from common.cli.args import add_dataset_options, at_least, dataset_source
 
 if TYPE_CHECKING:
     from common.data.reader import Dataset
@@ -15,60 +16,6 @@ if TYPE_CHECKING:
 
 DEMO_SPLITS = {"train": 64, "test": 16}
 DEMO_EXPORTS = 4
-_GIVE = "--dataset NAME (generated) or --path FILE.json (stored: a dataset JSON or its directory)"
-
-
-def _at_least(low: int) -> Callable[[str], int]:
-    """An argparse type: an integer >= low, refused with a message naming the bound."""
-
-    def parse(text: str) -> int:
-        value = int(text)  # a ValueError is argparse's "invalid int value: 'x'"
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {value}")
-        return value
-
-    parse.__name__ = "int"  # the type name argparse puts in that message
-    return parse
-
-
-def _add_source(parser: argparse.ArgumentParser, positional: str) -> None:
-    """The dataset options of a reading command; `positional` ("path" or "name") keeps its old form."""
-    if positional == "path":
-        parser.add_argument("dataset_path", nargs="?", type=Path, metavar="PATH", help="same as --path")
-    else:
-        parser.add_argument("dataset_name", nargs="?", metavar="NAME", help="same as --dataset")
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument(
-        "--dataset", metavar="NAME", help="a dataset generated on the fly: rc-2, rc-4, rc-8, rc-v"
-    )
-    group.add_argument(
-        "--path", type=Path, metavar="FILE", help="a stored dataset: its JSON or its directory"
-    )
-    parser.add_argument(
-        "--seed", type=_at_least(0), default=None, help="seed of a --dataset NAME (default 0)"
-    )
-
-
-def _source(args: argparse.Namespace) -> SceneSource:
-    """The scenes the dataset options name; DatasetError naming both options when they do not add up."""
-    from common.data.registry import DATASETS
-    from common.env.scenes import open_scenes
-    from common.errors import DatasetError
-
-    names = [n for n in (getattr(args, "dataset_name", None), args.dataset) if n is not None]
-    paths = [p for p in (getattr(args, "dataset_path", None), args.path) if p is not None]
-    if len(names) + len(paths) != 1:
-        raise DatasetError(f"give one dataset: {_GIVE}")
-    if paths:
-        if args.seed is not None:
-            raise DatasetError("--seed applies to --dataset NAME only: a stored dataset has its own seed")
-        return open_scenes(path=paths[0])
-    if names[0] not in DATASETS:
-        raise DatasetError(
-            f"unknown dataset {names[0]!r}; known datasets: {', '.join(DATASETS)} "
-            "(a stored dataset goes in --path FILE.json)"
-        )
-    return open_scenes(names[0], seed=args.seed or 0)
 
 
 def _check_out_dir(out: Path) -> None:
@@ -87,35 +34,35 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     make = sub.add_parser("make", help="generate a dataset (shards + JSON)")
     make.add_argument("name", help="dataset name, e.g. rc-2, rc-4, rc-8, rc-v")
     for split, what in (("train", "train"), ("test", "test"), ("val", "validation")):
-        make.add_argument(f"--{split}", type=_at_least(0), default=0, metavar="N", help=f"{what} scenes")
+        make.add_argument(f"--{split}", type=at_least(0), default=0, metavar="N", help=f"{what} scenes")
     make.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    make.add_argument("--seed", type=_at_least(0), default=0, help="dataset seed (default 0)")
-    make.add_argument("--shard-size", type=_at_least(1), default=1000, metavar="K", help="scenes per shard")
-    make.add_argument("--workers", type=_at_least(1), default=1, metavar="W", help="generator processes")
+    make.add_argument("--seed", type=at_least(0), default=0, help="dataset seed (default 0)")
+    make.add_argument("--shard-size", type=at_least(1), default=1000, metavar="K", help="scenes per shard")
+    make.add_argument("--workers", type=at_least(1), default=1, metavar="W", help="generator processes")
     make.add_argument("--no-progress", action="store_true", help="no progress bar")
     make.set_defaults(func=_make)
 
     info = sub.add_parser("info", help="print a dataset's summary as JSON")
-    _add_source(info, "path")
+    add_dataset_options(info, "path")
     info.add_argument("--verify", action="store_true", help="also check every shard's sha256 (--path)")
     info.set_defaults(func=_info)
 
     export = sub.add_parser("export", help="write scenes as individual LDraw files")
-    _add_source(export, "path")
+    add_dataset_options(export, "path")
     export.add_argument("--split", default="test", help="split to read (default test)")
-    export.add_argument("--start", type=_at_least(0), default=0, help="first scene index (default 0)")
-    export.add_argument("--count", type=_at_least(1), default=4, help="number of scenes (default 4)")
+    export.add_argument("--start", type=at_least(0), default=0, help="first scene index (default 0)")
+    export.add_argument("--count", type=at_least(1), default=4, help="number of scenes (default 4)")
     export.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     export.add_argument("--format", choices=("mpd", "ldr"), default="mpd", help="file kind (default mpd)")
     export.set_defaults(func=_export)
 
     show = sub.add_parser("show", help="render scenes into one PNG picture grid")
-    _add_source(show, "name")
-    show.add_argument("--count", type=_at_least(1), default=16, help="number of scenes (default 16)")
+    add_dataset_options(show, "name")
+    show.add_argument("--count", type=at_least(1), default=16, help="number of scenes (default 16)")
     show.add_argument("--out", type=Path, required=True, metavar="PNG", help="output image (.png)")
     show.add_argument("--split", default="train", help="split whose scenes to draw (default train)")
     show.add_argument(
-        "--size", type=_at_least(16), default=256, metavar="PX", help="pixels per tile (default 256)"
+        "--size", type=at_least(16), default=256, metavar="PX", help="pixels per tile (default 256)"
     )
     show.set_defaults(func=_show)
 
@@ -164,7 +111,7 @@ def _info(args: argparse.Namespace) -> int:
     from common.env.scenes import GENERATED_SPLIT_SIZES, GeneratedScenes, StoredScenes
     from common.errors import DatasetError
 
-    source = _source(args)
+    source = dataset_source(args)
     if isinstance(source, StoredScenes):
         summary = source.dataset.summary()
         if args.verify:
@@ -214,7 +161,9 @@ def _export_scenes(
 
 
 def _export(args: argparse.Namespace) -> int:
-    for path in _export_scenes(_source(args), args.split, args.start, args.count, args.out, args.format):
+    for path in _export_scenes(
+        dataset_source(args), args.split, args.start, args.count, args.out, args.format
+    ):
         print(path)
     return 0
 
@@ -231,7 +180,7 @@ def _show(args: argparse.Namespace) -> int:
 
     if args.out.suffix.lower() != ".png" or args.out.is_dir():
         raise DatasetError(f"--out {args.out}: give the path of a .png file")
-    source = _source(args)
+    source = dataset_source(args)
     total = source.count(args.split)
     if args.count > total:
         raise DatasetError(f"--count {args.count}: split {args.split!r} of {source.name} has {total} scenes")

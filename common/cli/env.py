@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
+from common.cli.args import add_dataset_options, at_least, dataset_choice, image_path
+
 PANEL = 384
 
 
@@ -17,12 +19,16 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     group.set_defaults(group_parser=group)
     sub = group.add_subparsers(dest="env_command", metavar="SUBCOMMAND")
     show = sub.add_parser("show", help="write the observation, both snap maps and a big view side by side")
-    show.add_argument("--dataset", default="rc-4", help="dataset name (rc-2, rc-4, rc-8, ...) or path")
+    add_dataset_options(show, seed_flag="--dataset-seed")
     show.add_argument("--split", default="test", choices=("train", "test", "val"))
-    show.add_argument("--seed", type=int, default=0, help="reset seed (picks the scene)")
-    show.add_argument("--index", type=int, default=None, help="scene index (overrides the seed's pick)")
-    show.add_argument("--size", type=int, default=128, help="observation size in pixels")
-    show.add_argument("--out", type=Path, default=Path("scene.png"))
+    show.add_argument("--seed", type=at_least(0), default=0, help="reset seed (picks the scene)")
+    show.add_argument(
+        "--index", type=at_least(0), default=None, help="scene index (overrides the seed's pick)"
+    )
+    show.add_argument(
+        "--size", type=at_least(16, 2048), default=128, help="observation size in pixels (16..2048)"
+    )
+    show.add_argument("--out", type=image_path, default=Path("scene.png"), help="output .png")
     show.set_defaults(func=_show)
 
 
@@ -46,7 +52,9 @@ def _show(args: argparse.Namespace) -> int:
     from common.env.break_and_make import BreakAndMakeEnv
     from common.render.renderer import render_view
 
-    env = BreakAndMakeEnv(dataset=args.dataset, split=args.split, image_size=args.size, snap_maps=True)
+    name, path, seed = dataset_choice(args, default="rc-4")
+    source = {"dataset_path": str(path)} if path is not None else {"dataset": name, "dataset_seed": seed}
+    env = BreakAndMakeEnv(split=args.split, image_size=args.size, snap_maps=True, **source)
     try:
         options = None if args.index is None else {"index": args.index}
         obs, info = env.reset(seed=args.seed, options=options)
@@ -64,6 +72,6 @@ def _show(args: argparse.Namespace) -> int:
         sheet.paste(panel, (i * (PANEL + 8), 0))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(args.out)
-    where = f"{args.dataset}/{args.split} scene {info['scene_index']} ({len(env.scene)} bricks)"
+    where = f"{env.scenes.name}/{args.split} scene {info['scene_index']} ({len(env.scene)} bricks)"
     print(f"{args.out}: {where}, {sheet.size[0]}x{sheet.size[1]} pixels")
     return 0

@@ -83,7 +83,11 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        self.scenes = open_scenes(self.config.dataset, self.config.dataset_seed)
+        cfg = self.config
+        if cfg.dataset_path is not None:
+            self.scenes = open_scenes(path=cfg.dataset_path)
+        else:
+            self.scenes = open_scenes(cfg.dataset, cfg.dataset_seed)
         self.colors: tuple[int, ...] = tuple(self.scenes.colors)
         """Palette: the insert action's `color` index selects an LDraw code from this tuple."""
         size = self.config.image_size

@@ -10,7 +10,8 @@ class EnvConfig:
     """Options of `InstructioNet/BreakAndMake-v0` (pass them as gymnasium.make keyword arguments).
 
     Attributes:
-        dataset: a generated dataset name (rc-2, rc-4, rc-8, ...) or the path of a stored dataset.
+        dataset: a generated dataset name (rc-2, rc-4, rc-8, rc-v); a path is still accepted here.
+        dataset_path: a stored dataset (its JSON or directory); when set, `dataset` is not used.
         split: train, test or val.
         dataset_seed: seed of a generated dataset (the `data make --seed`), so scene i is the same.
         image_size: height and width of observations in pixels.
@@ -30,6 +31,7 @@ class EnvConfig:
     """
 
     dataset: str = "rc-2"
+    dataset_path: str | None = None
     split: str = "train"
     dataset_seed: int = 0
     image_size: int = 128
