@@ -69,6 +69,83 @@ def _break_and_make(env: gym.Env[dict[str, Any], dict[str, Any]]) -> BreakAndMak
     return inner
 
 
+class EpisodeRun:
+    """One episode in progress: the state the next action is chosen in, and how to take it.
+
+    `run_episode` drives one of these with a policy; `common.rollout.pool.EnvPool` drives many with
+    one batched act() per tick. Starting it resets the env with `seed` (scene `index`, or one the
+    seed draws); the expert's draws come from `episode_rng(seed)`, so an episode is reproduced by its
+    seed and actions alone.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env[dict[str, Any], dict[str, Any]],
+        *,
+        seed: int,
+        index: int | None = None,
+        expert: Expert | None = None,
+        label: bool = True,
+        episode_id: int = 0,
+    ) -> None:
+        self.env = env
+        self._inner = _break_and_make(env)
+        self.seed = seed
+        self.episode_id = episode_id
+        self.rng = episode_rng(seed)
+        self._expert = expert or Expert()
+        self._label = label
+        self.observation, _ = env.reset(seed=seed, options=None if index is None else {"index": index})
+        self.index = 0
+        self.actions: list[dict[str, Any]] = []
+        """The actions taken so far: with the seed, all it takes to reproduce the episode."""
+        self.expert, self._seconds = self._labelled()
+        self.ended = self.expert is not None and not self.expert.valid
+        """No action can be taken: the episode ended, or the expert gave up on its very first state."""
+
+    def _labelled(self) -> tuple[ExpertLabel | None, float]:
+        if not self._label:
+            return None, 0.0
+        start = time.perf_counter()
+        found = self._expert.label(ExpertState.from_env_state(self._inner.state()), self.rng)
+        return found, time.perf_counter() - start
+
+    def input(self) -> PolicyInput:
+        """What a policy chooses the next action from."""
+        return PolicyInput(self.observation, self.expert)
+
+    def advance(self, action: dict[str, Any], policy_version: int) -> Step:
+        """Take `action` in the current state; the Step records it with the state and its label."""
+        if self.ended:
+            raise RuntimeError("the episode has ended")
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self.actions.append(action)
+        following, seconds, gave_up = None, 0.0, False
+        if not (terminated or truncated):
+            following, seconds = self._labelled()
+            if following is not None and not following.valid:
+                gave_up = True
+                info = {**info, "scores": self._inner.scores().as_dict()}
+        step = Step(
+            episode_id=self.episode_id,
+            index=self.index,
+            observation=self.observation,
+            action=action,
+            expert=self.expert,
+            reward=float(reward),
+            terminated=terminated,
+            truncated=truncated,
+            gave_up=gave_up,
+            policy_version=policy_version,
+            expert_seconds=self._seconds,
+            info=info,
+        )
+        self.observation, self.expert, self._seconds = observation, following, seconds
+        self.index += 1
+        self.ended = step.last
+        return step
+
+
 def run_episode(
     env: gym.Env[dict[str, Any], dict[str, Any]],
     policy: Policy,
@@ -89,50 +166,10 @@ def run_episode(
     Yields one Step per env step; the last one carries `info["scores"]`. An episode whose very first
     state the expert gives up on yields nothing (call `BreakAndMakeEnv.scores` for its score).
     """
-    inner = _break_and_make(env)
-    expert = expert or Expert()
-    rng = episode_rng(seed)
-    observation, _ = env.reset(seed=seed, options=None if index is None else {"index": index})
-
-    def labelled() -> tuple[ExpertLabel | None, float]:
-        if not label:
-            return None, 0.0
-        start = time.perf_counter()
-        found = expert.label(ExpertState.from_env_state(inner.state()), rng)
-        return found, time.perf_counter() - start
-
-    current, seconds = labelled()
-    if current is not None and not current.valid:
-        return
-    step_index = 0
-    while True:
-        (action,) = policy.act([PolicyInput(observation, current)], rng)
-        next_observation, reward, terminated, truncated, info = env.step(action)
-        gave_up = False
-        following, following_seconds = None, 0.0
-        if not (terminated or truncated):
-            following, following_seconds = labelled()
-            if following is not None and not following.valid:
-                gave_up = True
-                info = {**info, "scores": inner.scores().as_dict()}
-        yield Step(
-            episode_id=episode_id,
-            index=step_index,
-            observation=observation,
-            action=action,
-            expert=current,
-            reward=float(reward),
-            terminated=terminated,
-            truncated=truncated,
-            gave_up=gave_up,
-            policy_version=policy.version,
-            expert_seconds=seconds,
-            info=info,
-        )
-        if terminated or truncated or gave_up:
-            return
-        observation, current, seconds = next_observation, following, following_seconds
-        step_index += 1
+    run = EpisodeRun(env, seed=seed, index=index, expert=expert, label=label, episode_id=episode_id)
+    while not run.ended:
+        (action,) = policy.act([run.input()], run.rng)
+        yield run.advance(action, policy.version)
 
 
 @dataclass(frozen=True)
