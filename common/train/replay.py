@@ -129,6 +129,60 @@ class ReplayStore:
             raise ValueError("the replay store is empty")
         return [self._decode(self._at(int(i))) for i in rng.integers(self._size, size=count)]
 
+    def state(self) -> dict[str, Any]:
+        """Plain data (bytes, ints, lists) that `from_state` rebuilds the store from, oldest first."""
+        items = [self._at(i) for i in range(self._size)]
+        episodes = sorted({item.episode for item in items}, key=repr)
+        if not all(isinstance(e, int) for e in episodes):
+            raise TypeError("only stores keyed by integer episode ids can be saved")
+        return {
+            "capacity": self.capacity,
+            "image_shape": list(self.image_shape),
+            "inserted": self.inserted,
+            "instructions": [[e, d, blob, n] for (e, d), (blob, n) in self._instructions.items()],
+            "transitions": [
+                [
+                    t.image,
+                    t.target,
+                    t.episode,
+                    t.phase,
+                    None if t.recolor is None else list(t.recolor),
+                    list(t.label),
+                    t.click.tolist(),
+                    t.release.tolist(),
+                    t.click_mask,
+                    t.release_mask,
+                    t.policy_version,
+                ]
+                for t in items
+            ],
+        }
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> ReplayStore:
+        """The store that `state()` described."""
+        store = cls(int(state["capacity"]), tuple(state["image_shape"]))  # type: ignore[arg-type]
+        for row in state["transitions"]:
+            image, target, episode, phase, recolor, label, click, release, cmask, rmask, version = row
+            store._ring[store._next] = _Transition(
+                image=image,
+                target=target,
+                episode=episode,
+                phase=phase,
+                recolor=None if recolor is None else (recolor[0], recolor[1]),
+                label=tuple(label),
+                click=np.asarray(click, dtype=np.int64),
+                release=np.asarray(release, dtype=np.int64),
+                click_mask=cmask,
+                release_mask=rmask,
+                policy_version=version,
+            )
+            store._next = (store._next + 1) % store.capacity
+            store._size += 1
+        store._instructions = {(e, d): [blob, n] for e, d, blob, n in state["instructions"]}
+        store.inserted = int(state["inserted"])
+        return store
+
     def _at(self, index: int) -> _Transition:
         """The index-th oldest transition held."""
         start = (self._next - self._size) % self.capacity

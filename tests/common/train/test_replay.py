@@ -105,3 +105,23 @@ def test_bad_input_is_refused_and_nothing_is_stored() -> None:
         store.sample(1, np.random.default_rng(0))
     with pytest.raises(ValueError, match="capacity"):
         ReplayStore(0)
+
+
+def test_state_round_trip_through_msgpack(episodes: list[list[Step]]) -> None:
+    import msgpack
+
+    store = ReplayStore(30)
+    for steps in episodes:
+        _fill(store, steps)
+    blob = msgpack.packb(store.state(), use_bin_type=True)
+    again = ReplayStore.from_state(msgpack.unpackb(blob, raw=False, strict_map_key=False))
+    assert len(again) == len(store) and again.inserted == store.inserted
+    assert again.instruction_images == store.instruction_images
+    a, b = store.sample(40, np.random.default_rng(5)), again.sample(40, np.random.default_rng(5))
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.observation["image"], y.observation["image"])
+        np.testing.assert_array_equal(x.observation["target_image"], y.observation["target_image"])
+        np.testing.assert_array_equal(x.label.click_mask, y.label.click_mask)
+        assert x.label.action["mode"] == y.label.action["mode"]
+    _fill(again, episodes[0][:3])  # and it goes on evicting in order
+    assert len(again) == 30
