@@ -42,3 +42,7 @@ class EnvUsageError(InstructioNetError, RuntimeError):
 
 class EnvOptionError(InstructioNetError, ValueError):
     """A reset option the env does not know, or one of the wrong type."""
+
+
+class PolicyError(InstructioNetError, ValueError):
+    """An unknown policy preset, an invalid policy config, or inputs the policy model cannot take."""

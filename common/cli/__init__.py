@@ -14,6 +14,8 @@ COMMAND_GROUPS: tuple[str, ...] = (
     "common.cli.data",
     "common.cli.env",
     "common.cli.score",
+    "common.cli.policy",
+    "common.cli.train",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""
 

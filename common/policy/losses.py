@@ -1,0 +1,123 @@
+"""Imitation losses: cross-entropy on the heads the expert's mode reads, and the three cursor losses."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from common.policy.batch import PolicyBatch
+from common.policy.config import CursorLoss
+from common.policy.network import HEADS, PARAMETERS, HeadLogits, InstructioNet, active_heads
+
+MSE_PROBABILITY = 0.999
+"""Softmax probability of the one pixel at +c when every other pixel is at -c (paper section 3.5)."""
+
+
+def mse_constant(pixels: int, probability: float = MSE_PROBABILITY) -> float:
+    """The c with exp(c) / (exp(c) + (pixels - 1) exp(-c)) = probability: 8.3 for 128x128."""
+    return 0.5 * math.log(probability * (pixels - 1) / (1.0 - probability))
+
+
+def summed_probability_loss(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per row, -log of the softmax probability summed over the mask: (B, ...) logits, bool mask -> (B,)."""
+    flat, hit = logits.flatten(1), mask.flatten(1)
+    on_mask = flat.masked_fill(~hit, -math.inf).logsumexp(dim=1)
+    return flat.logsumexp(dim=1) - on_mask
+
+
+def binary_cross_entropy_loss(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per row, the mean over pixels of the BCE of each pixel's logit against the mask -> (B,)."""
+    flat = logits.flatten(1)
+    return F.binary_cross_entropy_with_logits(flat, mask.flatten(1).to(flat.dtype), reduction="none").mean(1)
+
+
+def constant_regression_loss(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Per row, the mean squared error of the logits to +c on the mask and -c elsewhere -> (B,)."""
+    flat = logits.flatten(1)
+    c = mse_constant(flat.shape[1])
+    target = torch.where(mask.flatten(1), c, -c).to(flat.dtype)
+    return (flat - target).square().mean(1)
+
+
+CURSOR_LOSSES = {
+    CursorLoss.SUMMED: summed_probability_loss,
+    CursorLoss.BCE: binary_cross_entropy_loss,
+    CursorLoss.MSE: constant_regression_loss,
+}
+
+
+@dataclass(frozen=True)
+class LossOutput:
+    """The total loss and what a trainer logs.
+
+    Attributes:
+        total: scalar to minimise: per row, the sum of the losses of its active heads, averaged over rows.
+        losses: head -> mean loss over the rows where the head is active (0 where none is).
+        accuracy: head -> share of active rows where the argmax equals the label (for click and
+            release: the argmax pixel lies inside the mask); absent where no row is active.
+        counts: head -> rows where the head is active.
+    """
+
+    total: torch.Tensor
+    losses: dict[str, torch.Tensor]
+    accuracy: dict[str, float]
+    counts: dict[str, int]
+
+    def metrics(self) -> dict[str, float]:
+        """Flat names for logging: loss, loss/HEAD, accuracy/HEAD and count/HEAD."""
+        found = {"loss": float(self.total.detach())}
+        found |= {f"loss/{head}": float(value.detach()) for head, value in self.losses.items()}
+        found |= {f"accuracy/{head}": value for head, value in self.accuracy.items()}
+        found |= {f"count/{head}": float(value) for head, value in self.counts.items()}
+        return found
+
+
+def _pixel_hit(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    best = logits.flatten(1).argmax(dim=1)
+    return mask.flatten(1).gather(1, best[:, None]).squeeze(1)
+
+
+def policy_loss(logits: HeadLogits, batch: PolicyBatch, cursor: CursorLoss = CursorLoss.SUMMED) -> LossOutput:
+    """Losses of the network's logits against the batch's expert labels.
+
+    Each head counts only on the rows whose expert mode reads it (mode: every row; rotation: ROTATE;
+    translation: TRANSLATE; shape and colour: INSERT; button and click: the cursor modes; release:
+    ASSEMBLE), so the values of unread fields never matter.
+    """
+    active = active_heads(batch.expert.mode)
+    rows = len(batch)
+    per_row: dict[str, torch.Tensor] = {}
+    hits: dict[str, torch.Tensor] = {}
+    for name in ("mode", *PARAMETERS):
+        label = getattr(batch.expert, name)
+        per_row[name] = F.cross_entropy(logits.discrete[name], label, reduction="none")
+        hits[name] = logits.discrete[name].argmax(dim=1) == label
+    for name, mask in (("click", batch.click_mask), ("release", batch.release_mask)):
+        head_logits = getattr(logits, name)
+        gate = active[:, HEADS.index(name)]
+        # Inactive rows may carry empty masks (summed: -log 0 = inf); give them a harmless target.
+        safe = torch.where(gate[:, None, None], mask, torch.ones_like(mask))
+        per_row[name] = CURSOR_LOSSES[cursor](head_logits, safe)
+        hits[name] = _pixel_hit(head_logits, mask)
+    total = logits.click.new_zeros(())
+    losses: dict[str, torch.Tensor] = {}
+    accuracy: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    for index, name in enumerate(HEADS):
+        gate = active[:, index]
+        count = int(gate.sum())
+        masked = torch.where(gate, per_row[name], torch.zeros_like(per_row[name]))
+        total = total + masked.sum() / rows
+        losses[name] = masked.sum() / max(count, 1)
+        counts[name] = count
+        if count:
+            accuracy[name] = float(hits[name][gate].float().mean())
+    return LossOutput(total, losses, accuracy, counts)
+
+
+def compute_loss(model: InstructioNet, batch: PolicyBatch) -> LossOutput:
+    """Teacher-forced forward pass and `policy_loss` with the model's configured cursor loss."""
+    return policy_loss(model(batch.obs, batch.expert), batch, model.config.cursor_loss)
