@@ -87,6 +87,7 @@ class EpisodeRun:
         expert: Expert | None = None,
         label: bool = True,
         episode_id: int = 0,
+        stop_on_give_up: bool = True,
     ) -> None:
         self.env = env
         self._inner = _break_and_make(env)
@@ -95,12 +96,13 @@ class EpisodeRun:
         self.rng = episode_rng(seed)
         self._expert = expert or Expert()
         self._label = label
+        self._stop_on_give_up = stop_on_give_up
         self.observation, _ = env.reset(seed=seed, options=None if index is None else {"index": index})
         self.index = 0
         self.actions: list[dict[str, Any]] = []
         """The actions taken so far: with the seed, all it takes to reproduce the episode."""
         self.expert, self._seconds = self._labelled()
-        self.ended = self.expert is not None and not self.expert.valid
+        self.ended = stop_on_give_up and self.expert is not None and not self.expert.valid
         """No action can be taken: the episode ended, or the expert gave up on its very first state."""
 
     def _labelled(self) -> tuple[ExpertLabel | None, float]:
@@ -123,7 +125,7 @@ class EpisodeRun:
         following, seconds, gave_up = None, 0.0, False
         if not (terminated or truncated):
             following, seconds = self._labelled()
-            if following is not None and not following.valid:
+            if self._stop_on_give_up and following is not None and not following.valid:
                 gave_up = True
                 info = {**info, "scores": self._inner.scores().as_dict()}
         step = Step(
@@ -155,18 +157,28 @@ def run_episode(
     expert: Expert | None = None,
     label: bool = True,
     episode_id: int = 0,
+    stop_on_give_up: bool = True,
 ) -> Iterator[Step]:
     """Reset `env` with `seed` (scene `index`, or one drawn from the seed) and run it to its end.
 
     Every choice (expert draws, policy sampling, mixture coins) comes from `episode_rng(seed)`, so the
     same arguments give the same steps. With `label`, every state is labelled by the expert (the
     supervision, and what ExpertPolicy and Mixture act on), and the episode ends early when the
-    expert gives up (paper: such episodes are cut); without, no expert runs (evaluation).
+    expert gives up (paper: such episodes are cut) unless `stop_on_give_up` is False (an evaluation
+    whose break phase the expert plays); without `label`, no expert runs (evaluation).
 
     Yields one Step per env step; the last one carries `info["scores"]`. An episode whose very first
     state the expert gives up on yields nothing (call `BreakAndMakeEnv.scores` for its score).
     """
-    run = EpisodeRun(env, seed=seed, index=index, expert=expert, label=label, episode_id=episode_id)
+    run = EpisodeRun(
+        env,
+        seed=seed,
+        index=index,
+        expert=expert,
+        label=label,
+        episode_id=episode_id,
+        stop_on_give_up=stop_on_give_up,
+    )
     while not run.ended:
         (action,) = policy.act([run.input()], run.rng)
         yield run.advance(action, policy.version)

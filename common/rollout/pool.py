@@ -11,6 +11,7 @@ import numpy as np
 from common.expert.expert import Expert
 from common.rollout.episode import EpisodeRun, Step
 from common.rollout.policy import Policy
+from common.rollout.seeding import generator_state, set_generator_state
 
 _POOL = 0x9001
 """Second word of the pool generator's seed (the act() draws), apart from every episode's own."""
@@ -86,7 +87,7 @@ class EnvPool:
         """Plain data (ints, lists, dicts) that `restore` rebuilds this pool from."""
         return {
             "seed": self.seed,
-            "rng": self.rng.bit_generator.state,
+            "rng": generator_state(self.rng),
             "episodes_started": self.episodes_started,
             "runs": [
                 {"episode_id": run.episode_id, "actions": [_plain(a) for a in run.actions]}
@@ -113,7 +114,7 @@ class EnvPool:
             runs.append(run)
         self.runs = runs
         self.episodes_started = int(state["episodes_started"])
-        self.rng.bit_generator.state = state["rng"]
+        set_generator_state(self.rng, state["rng"])
 
 
 def _plain(action: dict[str, Any]) -> dict[str, Any]:

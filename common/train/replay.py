@@ -161,7 +161,8 @@ class ReplayStore:
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> ReplayStore:
         """The store that `state()` described."""
-        store = cls(int(state["capacity"]), tuple(state["image_shape"]))  # type: ignore[arg-type]
+        h, w, c = state["image_shape"]
+        store = cls(int(state["capacity"]), (int(h), int(w), int(c)))
         for row in state["transitions"]:
             image, target, episode, phase, recolor, label, click, release, cmask, rmask, version = row
             store._ring[store._next] = _Transition(

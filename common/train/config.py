@@ -1,0 +1,151 @@
+"""TrainConfig: Algorithm 2's schedule, the optimiser and the env options, with the paper's presets."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from common.errors import InstructioNetError
+
+
+class TrainConfigError(InstructioNetError, ValueError):
+    """An unknown training preset or field, or an invalid value."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One online imitation-learning run (paper Algorithm 2 and section 4, Hyperparameters).
+
+    Attributes:
+        dataset: the env's dataset (rc-2, rc-4, rc-8, rc-v).
+        policy: the policy preset (common.policy.config.PRESETS).
+        policy_overrides: PolicyConfig fields replaced on the preset (cursor_loss, conditional, ...).
+        total_frames: env steps of the whole run (paper: 2.6M on RC-2).
+        steps_per_epoch: new env steps per epoch, N_steps/epoch (paper: 8K; RC-V 32K).
+        samples_per_epoch: training samples per epoch, N_train/epoch x one sample (see docs/train.md
+            for the two readings of the paper's "training steps").
+        replay_size: replay capacity C in transitions (paper: 32K; RC-V 131K).
+        alpha: the expert's share of acting (paper: 0.75; 1.0 is behaviour cloning).
+        envs: env copies stepped together (paper: 32).
+        batch_size: samples per gradient step (ltron-torch: 64).
+        lr, betas, weight_decay, grad_clip: AdamW and clipping (paper: 5e-5, (0.9, 0.95), 0.1; 1.0).
+        lr_cut_frames: frames after which lr becomes lr_after_cut (paper, RC-8 and RC-V: 15.8M -> 1e-5).
+        lr_after_cut: the learning rate after the cut.
+        env: BreakAndMakeEnv options (camera_motion, selective_modification, max_steps, ...).
+        seed: seeds the pool, the sampling and the model's initialisation.
+        eval_episodes: held-out test episodes `instructionet eval` runs by default.
+    """
+
+    dataset: str = "rc-2"
+    policy: str = "tiny"
+    policy_overrides: dict[str, Any] = field(default_factory=dict)
+    total_frames: int = 2_600_000
+    steps_per_epoch: int = 8192
+    samples_per_epoch: int = 16384
+    replay_size: int = 32768
+    alpha: float = 0.75
+    envs: int = 32
+    batch_size: int = 64
+    lr: float = 5e-5
+    betas: tuple[float, float] = (0.9, 0.95)
+    weight_decay: float = 0.1
+    grad_clip: float = 1.0
+    lr_cut_frames: int | None = None
+    lr_after_cut: float = 1e-5
+    env: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    eval_episodes: int = 100
+
+    def __post_init__(self) -> None:
+        for name in (
+            "total_frames",
+            "steps_per_epoch",
+            "samples_per_epoch",
+            "replay_size",
+            "envs",
+            "batch_size",
+        ):
+            if getattr(self, name) < 1:
+                raise TrainConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise TrainConfigError(f"alpha must be in [0, 1], got {self.alpha}")
+        if self.lr <= 0 or self.lr_after_cut <= 0:
+            raise TrainConfigError("learning rates must be > 0")
+        if self.seed < 0:
+            raise TrainConfigError(f"seed must be >= 0, got {self.seed}")
+
+    @property
+    def samples_per_insert(self) -> float:
+        """Training samples drawn per new transition (the rate a replay service limits to)."""
+        return self.samples_per_epoch / self.steps_per_epoch
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-able values."""
+        found = asdict(self)
+        found["betas"] = list(self.betas)
+        return found
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
+        """The config `as_dict` wrote."""
+        unknown = sorted(set(values) - {f.name for f in fields(cls)})
+        if unknown:
+            raise TrainConfigError(f"unknown training config field(s) {unknown}")
+        values = dict(values)
+        if "betas" in values:
+            values["betas"] = tuple(values["betas"])
+        return cls(**values)
+
+
+def _paper(dataset: str, frames: int, steps: int, samples: int, replay: int, cut: int | None) -> TrainConfig:
+    return TrainConfig(
+        dataset=dataset,
+        policy="paper",
+        total_frames=frames,
+        steps_per_epoch=steps,
+        samples_per_epoch=samples,
+        replay_size=replay,
+        lr_cut_frames=cut,
+        env={"max_steps": 2048} if dataset == "rc-v" else {},
+    )
+
+
+_CPU = TrainConfig(policy="tiny", envs=8, steps_per_epoch=512, replay_size=8192, eval_episodes=50, lr=3e-4)
+
+PRESETS: dict[str, TrainConfig] = {
+    # The paper's table (section 4, Hyperparameters), one training sample per "training step".
+    "rc2": _paper("rc-2", 2_600_000, 8192, 16384, 32768, None),
+    "rc4": _paper("rc-4", 7_900_000, 8192, 16384, 32768, None),
+    "rc8": _paper("rc-8", 19_700_000, 8192, 16384, 32768, 15_800_000),
+    "rcv": _paper("rc-v", 19_700_000, 32768, 65536, 131072, 15_800_000),
+    # CPU-sized runs: the tiny model, fewer envs, short epochs, more samples per insert (on a CPU the
+    # learner, not the env, is the slow side, and a small replay is reused more).
+    "rc2-cpu": replace(_CPU, dataset="rc-2", total_frames=200_000, samples_per_epoch=4096),
+    "rc4-cpu": replace(_CPU, dataset="rc-4", total_frames=400_000, samples_per_epoch=4096),
+}
+# The paper's ablations, on RC-2 (table 3): each changes one thing of the rc2 preset.
+PRESETS |= {
+    "rc2-bc": replace(PRESETS["rc2"], alpha=1.0),
+    "rc2-bce": replace(PRESETS["rc2"], policy_overrides={"cursor_loss": "bce"}),
+    "rc2-mse": replace(PRESETS["rc2"], policy_overrides={"cursor_loss": "mse"}),
+    "rc2-cut": replace(PRESETS["rc2"], policy_overrides={"conditional": False}),
+    "rc2-selective": replace(
+        PRESETS["rc2"], policy_overrides={"recolor": True}, env={"selective_modification": True}
+    ),
+    "rc2-camera": replace(PRESETS["rc2"], env={"camera_motion": True}),
+    "rc2-cpu-bc": replace(PRESETS["rc2-cpu"], alpha=1.0),
+}
+
+
+def train_preset(name: str, **overrides: Any) -> TrainConfig:
+    """The named preset with fields replaced.
+
+    Raises:
+        TrainConfigError: an unknown preset or field, or an invalid value.
+    """
+    if name not in PRESETS:
+        raise TrainConfigError(f"unknown training preset {name!r}; presets: {', '.join(PRESETS)}")
+    unknown = sorted(set(overrides) - {f.name for f in fields(TrainConfig)})
+    if unknown:
+        raise TrainConfigError(f"unknown training config field(s) {unknown}")
+    return replace(PRESETS[name], **overrides)

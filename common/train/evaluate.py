@@ -1,0 +1,101 @@
+"""Held-out evaluation: the policy alone on test episodes, scored by the env, as the paper's table."""
+
+from __future__ import annotations
+
+import csv
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common.env.break_and_make import BreakAndMakeEnv
+from common.render.protocol import SceneRenderer
+from common.rollout.episode import run_episode
+from common.rollout.policy import ExpertPolicy, Policy, PolicyInput
+
+METRICS = ("f1b", "f1e", "f1a", "aed")
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One evaluation episode: scene index, steps, how it ended, and the env's final scores."""
+
+    index: int
+    steps: int
+    terminated: bool
+    truncated: bool
+    scores: dict[str, float]
+
+
+class ExpertBreaksPolicyMakes:
+    """The appendix variant: the expert disassembles and makes the instruction stack, `make` rebuilds."""
+
+    def __init__(self, make: Policy) -> None:
+        self.make = make
+        self.expert = ExpertPolicy()
+
+    @property
+    def version(self) -> int:
+        """The rebuilding policy's version."""
+        return self.make.version
+
+    def act(self, batch: Sequence[PolicyInput], rng: np.random.Generator) -> list[dict[str, Any]]:
+        """The expert's action in the break phase, the policy's in the make phase."""
+        return [
+            (self.expert if item.observation["phase"] == 0 else self.make).act([item], rng)[0]
+            for item in batch
+        ]
+
+
+def evaluate(
+    policy: Policy,
+    *,
+    dataset: str,
+    episodes: int,
+    expert_instructions: bool = False,
+    env_options: dict[str, Any] | None = None,
+    renderer: SceneRenderer | None = None,
+) -> list[EpisodeResult]:
+    """Test scenes 0..episodes-1, episode i reset with seed i; the policy acts alone.
+
+    With `expert_instructions` the expert plays the break phase (labels are computed only for that),
+    and an expert that would give up in the make phase does not end the episode.
+    """
+    env = BreakAndMakeEnv(renderer=renderer, dataset=dataset, split="test", **(env_options or {}))
+    actor: Policy = ExpertBreaksPolicyMakes(policy) if expert_instructions else policy
+    results = []
+    try:
+        for index in range(episodes):
+            steps = list(
+                run_episode(
+                    env, actor, seed=index, index=index, label=expert_instructions, stop_on_give_up=False
+                )
+            )
+            last = steps[-1]
+            assert last.scores is not None  # the env scores the step that ends an episode
+            results.append(
+                EpisodeResult(index, len(steps), last.terminated, last.truncated, last.scores.as_dict())
+            )
+    finally:
+        env.close()
+    return results
+
+
+def table(results: Sequence[EpisodeResult]) -> dict[str, float]:
+    """The paper's table row: the mean of each metric over episodes, and the episode count."""
+    row = {name: round(statistics.fmean(r.scores[name] for r in results), 4) for name in METRICS}
+    return {**row, "episodes": len(results)}
+
+
+def write_csv(results: Sequence[EpisodeResult], path: str | Path) -> None:
+    """One row per episode: index, steps, terminated, truncated, and the four metrics."""
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["index", "steps", "terminated", "truncated", *METRICS])
+        for r in results:
+            writer.writerow(
+                [r.index, r.steps, int(r.terminated), int(r.truncated), *(r.scores[m] for m in METRICS)]
+            )

@@ -1,0 +1,112 @@
+"""The one-process trainer: epochs log and checkpoint, resumed runs continue exactly, checkpoints are safe."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from common.train import checkpoint
+from common.train.config import TrainConfig, TrainConfigError, train_preset
+from common.train.loop import Trainer, load_policy
+from tests.fakes import FakeRenderer
+
+pytestmark = pytest.mark.slow
+
+
+def _config(**overrides: object) -> TrainConfig:
+    small = {"envs": 2, "steps_per_epoch": 16, "samples_per_epoch": 32, "batch_size": 8, "replay_size": 500}
+    return train_preset("rc2-cpu", **{**small, **overrides})  # type: ignore[arg-type]
+
+
+def _weights(trainer: Trainer) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in trainer.model.state_dict().items()}
+
+
+def test_epochs_log_checkpoint_and_plot(tmp_path: Path) -> None:
+    trainer = Trainer(_config(), tmp_path, renderer=FakeRenderer)
+    trainer.run(frames=32, progress=False)
+    trainer.close()
+    records = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert [r["epochs"] for r in records] == [1, 2] and records[-1]["frames"] == 32
+    assert records[-1]["samples"] == 64 and records[-1]["policy_version"] == 2
+    assert {"loss/mode", "loss/click", "accuracy/mode", "train_samples_per_s", "env_steps_per_s"} <= set(
+        records[-1]
+    )
+    assert (tmp_path / "curve.png").stat().st_size > 1000
+    model, config, version = load_policy(tmp_path)
+    assert version == 2 and config == _config()
+    for name, value in model.state_dict().items():
+        torch.testing.assert_close(value, trainer.model.state_dict()[name])
+
+
+def test_a_resumed_run_continues_exactly(tmp_path: Path) -> None:
+    straight = Trainer(_config(), tmp_path / "a", renderer=FakeRenderer)
+    straight.run(frames=48, progress=False)
+    first = Trainer(_config(), tmp_path / "b", renderer=FakeRenderer)
+    first.run(frames=16, progress=False)
+    first.close()
+    resumed = Trainer(_config(), tmp_path / "b", renderer=FakeRenderer)  # picks up the checkpoint
+    assert resumed.counters["frames"] == 16 and resumed.policy.version == 1
+    resumed.run(frames=48, progress=False)
+    assert resumed.counters == straight.counters
+    a, b = _weights(straight), _weights(resumed)
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+    log = lambda p: [json.loads(x)["loss"] for x in (p / "log.jsonl").read_text().splitlines()]  # noqa: E731
+    assert log(tmp_path / "a") == log(tmp_path / "b")
+    straight.close()
+    resumed.close()
+
+
+def test_resuming_with_another_config_is_refused(tmp_path: Path) -> None:
+    trainer = Trainer(_config(), tmp_path, renderer=FakeRenderer)
+    trainer.run(frames=16, progress=False)
+    trainer.close()
+    with pytest.raises(checkpoint.CheckpointError, match="another training config"):
+        Trainer(_config(alpha=1.0), tmp_path, renderer=FakeRenderer)
+
+
+def test_checkpoints_refuse_pickled_code_corruption_and_mismatched_state(tmp_path: Path) -> None:
+    trainer = Trainer(_config(), tmp_path / "run", renderer=FakeRenderer)
+    trainer.save()
+    trainer.close()
+    run = tmp_path / "run"
+    assert checkpoint.load(run).state is not None
+    (run / checkpoint.STATE).write_bytes(b"\x93\x01")  # truncated msgpack
+    with pytest.raises(checkpoint.CheckpointError, match="corrupt|not the state"):
+        checkpoint.load(run)
+    evil = tmp_path / "evil"
+    evil.mkdir()
+    torch.save({"format": 1, "fn": print}, evil / checkpoint.WEIGHTS)  # a pickled callable
+    with pytest.raises(checkpoint.CheckpointError, match="not a readable checkpoint"):
+        checkpoint.load(evil)
+    (evil / checkpoint.WEIGHTS).write_bytes(b"not a zip")
+    with pytest.raises(checkpoint.CheckpointError, match="not a readable checkpoint"):
+        checkpoint.load(evil)
+    with pytest.raises(checkpoint.CheckpointError, match="no checkpoint"):
+        checkpoint.load(tmp_path / "nowhere")
+
+
+def test_bad_training_configs_are_named() -> None:
+    with pytest.raises(TrainConfigError, match="unknown training preset"):
+        train_preset("rc3")
+    with pytest.raises(TrainConfigError, match="unknown training config field"):
+        train_preset("rc2-cpu", alfa=1.0)
+    with pytest.raises(TrainConfigError, match="alpha"):
+        train_preset("rc2-cpu", alpha=1.5)
+    with pytest.raises(TrainConfigError, match="steps_per_epoch"):
+        train_preset("rc2-cpu", steps_per_epoch=0)
+
+
+def test_paper_presets_carry_the_papers_table() -> None:
+    rows = {name: train_preset(name) for name in ("rc2", "rc4", "rc8", "rcv")}
+    assert [c.total_frames for c in rows.values()] == [2_600_000, 7_900_000, 19_700_000, 19_700_000]
+    assert [c.steps_per_epoch for c in rows.values()] == [8192, 8192, 8192, 32768]
+    assert [c.replay_size for c in rows.values()] == [32768, 32768, 32768, 131072]
+    assert all(c.alpha == 0.75 and c.policy == "paper" and c.samples_per_insert == 2.0 for c in rows.values())
+    assert rows["rc8"].lr_cut_frames == 15_800_000 and rows["rc2"].lr_cut_frames is None
+    assert train_preset("rc2-bc").alpha == 1.0
+    assert train_preset("rc2-cut").policy_overrides == {"conditional": False}
