@@ -9,58 +9,113 @@ from common.bricks.geometry import (
     assemble_shape,
     box_element,
     box_mesh,
+    hollow_box_elements,
     make_snaps,
+    ngon,
+    plate_part,
     rect,
+    side_prism,
     snap_frames,
-    wedge,
 )
 from common.bricks.rotations import rot_x
-from common.bricks.shape import BrickShape
+from common.bricks.shape import PLATE_HEIGHT, BrickShape
 from common.bricks.vehicle_parts import VEHICLE_FACTORIES
 from common.errors import UnknownShapeError
 
 
+def _from_ldraw(points: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """LDraw part-frame (x, z) points in the catalog frame: LDraw's -Y-up frame turned half about Z."""
+    return [(-x, z) for x, z in points]
+
+
+_Table = dict[str, list[tuple[float, float]]]
+
+# The four flat RC parts in LDraw's own numbers (docs/ldraw.md, "The RC parts"): top outline, studs,
+# LDCad anti-studs and underside tube centres, all (x, z) in the part's LDraw frame.
+_WING_3X6_RIGHT: _Table = {
+    "outline": [(30.0, 60.0), (-30.0, 60.0), (10.0, -60.0), (30.0, -60.0)],
+    "studs": [(20.0, z) for z in (-50.0, -30.0, -10.0, 10.0, 30.0, 50.0)]
+    + [(0.0, z) for z in (10.0, 30.0, 50.0)],
+    "anti_studs": [(20.0, z) for z in (-50.0, -30.0, -10.0, 10.0, 30.0, 50.0)]
+    + [(0.0, z) for z in (-10.0, 10.0, 30.0, 50.0)]
+    + [(-20.0, 50.0)],
+    "tubes": [(10.0, z) for z in (-40.0, -20.0, 0.0, 20.0, 40.0)] + [(-10.0, 20.0), (-10.0, 40.0)],
+}
+_WING_2X4_LEFT: _Table = {
+    "outline": [(20.0, 40.0), (-20.0, 40.0), (-20.0, -40.0), (0.0, -40.0)],
+    "studs": [(-10.0, z) for z in (-30.0, -10.0, 10.0, 30.0)],
+    "anti_studs": [(-10.0, z) for z in (-30.0, -10.0, 10.0, 30.0)] + [(10.0, 30.0)],
+    "tubes": [(0.0, -20.0), (0.0, 0.0), (0.0, 20.0)],
+}
+_WING_2X3_RIGHT: _Table = {
+    "outline": [(20.0, 30.0), (-20.0, 30.0), (0.0, -30.0), (20.0, -30.0)],
+    "studs": [(10.0, z) for z in (-20.0, 0.0, 20.0)],
+    "anti_studs": [(10.0, z) for z in (-20.0, 0.0, 20.0)] + [(-10.0, 20.0)],
+    "tubes": [(0.0, -10.0), (0.0, 10.0)],
+}
+_CUT_CORNER_STUDS = [(20.0, 20.0), (0.0, 0.0), (0.0, 20.0), (-20.0, 0.0), (-20.0, 20.0), (-20.0, -20.0)]
+_PLATE_3X3_CUT: _Table = {
+    "outline": [(-30.0, -30.0), (-10.0, -30.0), (30.0, 10.0), (30.0, 30.0), (-30.0, 30.0)],
+    "studs": _CUT_CORNER_STUDS,
+    "anti_studs": _CUT_CORNER_STUDS,
+    "tubes": [(10.0, 10.0), (-10.0, 10.0), (-10.0, -10.0)],
+}
+
+
+def rc_plate(class_id: int, name: str, part: str, description: str, table: _Table) -> BrickShape:
+    """A wing or the cut-corner plate of the RC set, built from its LDraw numbers."""
+    outline, studs, anti_studs, tubes = (
+        _from_ldraw(table[k]) for k in ("outline", "studs", "anti_studs", "tubes")
+    )
+    return plate_part(class_id, name, part, description, outline, studs, anti_studs, tubes)
+
+
 def bracket_1x2_1x4(class_id: int) -> BrickShape:
-    """Bracket 1 x 2 - 1 x 4 (2436): a 1x2 plate with a 1x4 upright plate whose studs face sideways (+Z)."""
-    plate_lo, plate_hi = (-20.0, -8.0, -10.0), (20.0, 0.0, 10.0)
-    wall_lo, wall_hi = (-40.0, -8.0, 10.0), (40.0, 12.0, 18.0)
+    """Bracket 1 x 2 - 1 x 4 (2436): a 1 x 2 plate whose -Z edge carries a 1 x 4 plate hanging down.
+
+    The upright's 4 studs face -Z from its face at z = -14, 10 LDU below the top, as in LDraw's 2436a.
+    """
+    plate_lo, plate_hi = (-20.0, -PLATE_HEIGHT, -10.0), (20.0, 0.0, 10.0)
+    wall_lo, wall_hi = (-40.0, -20.0, -14.0), (40.0, 0.0, -10.0)
     top = snap_frames((x, 0.0, 0.0) for x in (-10.0, 10.0))
-    side = snap_frames(((x, 2.0, 18.0) for x in (-30.0, -10.0, 10.0, 30.0)), rot_x(1))
-    bottom = snap_frames((x, -8.0, 0.0) for x in (-10.0, 10.0))
+    side = snap_frames(((x, -10.0, -14.0) for x in (-30.0, -10.0, 10.0, 30.0)), rot_x(-1))
+    bottom = snap_frames((x, -PLATE_HEIGHT, 0.0) for x in (-10.0, 10.0))
     return assemble_shape(
         "bracket_1x2_1x4",
         class_id,
         "2436",
         "Bracket 1 x 2 - 1 x 4 (side studs)",
         [box_mesh(plate_lo, plate_hi), box_mesh(wall_lo, wall_hi)],
-        [box_element(plate_lo, plate_hi), box_element(wall_lo, wall_hi)],
+        [*hollow_box_elements(plate_lo, plate_hi), box_element(wall_lo, wall_hi)],
         make_snaps(top + side, bottom),
     )
 
 
+CLIP_CENTRE = (-20.0, -2.0)
+"""(z, y) of the clip ring's bore axis (along X) on 4081b: on the plate's -Z side, 2 LDU below its top."""
+
+
 def plate_1x1_clip(class_id: int) -> BrickShape:
-    """Plate 1 x 1 with Clip Light (4081): the clip is geometry only (clips are unsupported snaps)."""
-    plate_lo, plate_hi = (-10.0, -8.0, -10.0), (10.0, 0.0, 10.0)
-    clip_lo, clip_hi = (-4.0, -8.0, 10.0), (4.0, -2.0, 16.0)
+    """Plate 1 x 1 with Clip Light (4081b): a ring on the -Z side, its bore along X (an unsupported snap).
+
+    The ring (outer radius 8, x -4..4) has an open-stud collar (radius 6) out to x = +-8 and joins the
+    plate's -Z face by a short arm; the clip is geometry only, as LTRON treats clips.
+    """
+    plate_lo, plate_hi = (-10.0, -PLATE_HEIGHT, -10.0), (10.0, 0.0, 10.0)
+    cz, cy = CLIP_CENTRE
+    ring, ring_element = side_prism([(z + cz, y + cy) for z, y in ngon(8.0)], -4.0, 4.0)
+    collar, collar_element = side_prism([(z + cz, y + cy) for z, y in ngon(6.0)], -8.0, 8.0)
+    arm_lo, arm_hi = (-4.0, cy - 4.0, cz + 6.0), (4.0, cy + 4.0, -10.0)
     return assemble_shape(
         "plate_1x1_clip",
         class_id,
         "4081b",
         "Plate 1 x 1 with Clip Light",
-        [box_mesh(plate_lo, plate_hi), box_mesh(clip_lo, clip_hi)],
-        [box_element(plate_lo, plate_hi), box_element(clip_lo, clip_hi)],
-        make_snaps(snap_frames([(0.0, 0.0, 0.0)]), snap_frames([(0.0, -8.0, 0.0)])),
+        [box_mesh(plate_lo, plate_hi), ring, collar, box_mesh(arm_lo, arm_hi)],
+        [*hollow_box_elements(plate_lo, plate_hi), ring_element, collar_element, box_element(arm_lo, arm_hi)],
+        make_snaps(snap_frames([(0.0, 0.0, 0.0)]), snap_frames([(0.0, -PLATE_HEIGHT, 0.0)])),
     )
 
-
-def _mirror_z(outline: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    return [(x, -z) for x, z in reversed(outline)]
-
-
-_WING_3X6_RIGHT = [(-60.0, -30.0), (60.0, -30.0), (60.0, -10.0), (-20.0, 30.0), (-60.0, 30.0)]
-_WING_2X3_RIGHT = [(-30.0, -20.0), (30.0, -20.0), (30.0, 0.0), (-10.0, 20.0), (-30.0, 20.0)]
-_WING_2X4_LEFT = _mirror_z([(-40.0, -20.0), (40.0, -20.0), (40.0, 0.0), (-20.0, 20.0), (-40.0, 20.0)])
-_PLATE_3X3_CUT = [(-30.0, -30.0), (30.0, -30.0), (30.0, -10.0), (-10.0, 30.0), (-30.0, 30.0)]
 
 # Stable class ids: never renumber; append new shapes with new ids (0 means "no brick").
 _FACTORIES: tuple[Callable[[], BrickShape], ...] = (
@@ -85,10 +140,10 @@ _FACTORIES: tuple[Callable[[], BrickShape], ...] = (
     lambda: rect(19, "3002", 3, 2, 3),
     lambda: rect(20, "3001", 4, 2, 3),
     lambda: rect(21, "2456", 6, 2, 3),
-    lambda: wedge(22, "wing_3x6_right", "54383", "Wing 3 x 6 Right", 6, 3, _WING_3X6_RIGHT),
-    lambda: wedge(23, "wing_2x4_left", "41770", "Wing 2 x 4 Left", 4, 2, _WING_2X4_LEFT),
-    lambda: wedge(24, "plate_3x3_cut", "2450", "Plate 3 x 3 without Corner", 3, 3, _PLATE_3X3_CUT),
-    lambda: wedge(25, "wing_2x3_right", "43722", "Wing 2 x 3 Right", 3, 2, _WING_2X3_RIGHT),
+    lambda: rc_plate(22, "wing_3x6_right", "54383", "Wing 3 x 6 Right", _WING_3X6_RIGHT),
+    lambda: rc_plate(23, "wing_2x4_left", "41770", "Wing 2 x 4 Left", _WING_2X4_LEFT),
+    lambda: rc_plate(24, "plate_3x3_cut", "2450", "Plate 3 x 3 without Corner", _PLATE_3X3_CUT),
+    lambda: rc_plate(25, "wing_2x3_right", "43722", "Wing 2 x 3 Right", _WING_2X3_RIGHT),
     lambda: bracket_1x2_1x4(26),
     lambda: plate_1x1_clip(27),
     *VEHICLE_FACTORIES,

@@ -17,27 +17,34 @@ docs/vehicles.md for how each part approximates the real one.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 import trimesh
 
 from common.bricks.geometry import (
+    SOLID_FLOOR,
     assemble_shape,
     box_element,
     box_mesh,
+    clip_polygon,
     grid_positions,
+    hollow_box_elements,
+    lattice_tubes,
+    ngon,
     prism_element,
     prism_mesh,
     rect,
+    side_prism,
     snap_frames,
+    underside_elements,
     wedge,
 )
 from common.bricks.rotations import rot_x, rot_z, transform
 from common.bricks.shape import (
     COLLISION_MARGIN,
     PLATE_HEIGHT,
+    STUD_PITCH,
     BrickShape,
     ConvexElement,
     Polarity,
@@ -101,21 +108,6 @@ def _build(
     return assemble_shape(name, class_id, part, description, body, collision, _snaps(entries), decoration)
 
 
-def _ngon(radius: float, sides: int = SIDES) -> list[tuple[float, float]]:
-    """A regular polygon whose flats, facing the axes, lie at distance `radius` (counter-clockwise).
-
-    Using the apothem keeps a round 1x1 part inside its 20 x 20 cell and makes bounding boxes round.
-    """
-    corner = radius / math.cos(math.pi / sides)
-    return [
-        (
-            corner * math.cos(2 * math.pi * (k + 0.5) / sides),
-            corner * math.sin(2 * math.pi * (k + 0.5) / sides),
-        )
-        for k in range(sides)
-    ]
-
-
 def _rotated(mesh: trimesh.Trimesh, rotation: np.ndarray) -> trimesh.Trimesh:
     out = mesh.copy()
     out.apply_transform(transform(rotation))
@@ -126,17 +118,15 @@ def _rotated_element(element: ConvexElement, rotation: np.ndarray) -> ConvexElem
     return ConvexElement(element.vertices @ rotation.T)
 
 
-# Building a prism along local Y and turning it: rot_x(1) takes +Y onto +Z; the cyclic axis permutation
-# (x, y, z) <- (y, z, x) takes a prism built over (z, y) and extruded along Y onto one extruded along X.
+# Building a prism along local Y and turning it: rot_x(1) takes +Y onto +Z.
 _Y_TO_Z = rot_x(1)
-_YZX = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 
 
 def _cylinder_y(
     radius: float, y_lo: float, y_hi: float, centre: tuple[float, float] = (0.0, 0.0)
 ) -> tuple[trimesh.Trimesh, ConvexElement]:
     """Octagonal prism along Y centred on (x, z) = centre."""
-    ring = [(x + centre[0], z + centre[1]) for x, z in _ngon(radius)]
+    ring = [(x + centre[0], z + centre[1]) for x, z in ngon(radius)]
     return prism_mesh(ring, y_lo, y_hi), prism_element(ring, y_lo, y_hi)
 
 
@@ -151,7 +141,7 @@ def _ring_z(
     r_in: float, r_out: float, z_lo: float, z_hi: float
 ) -> tuple[list[trimesh.Trimesh], list[ConvexElement]]:
     """An octagonal ring (tyre) along Z: one convex quadrilateral prism per side, so the bore stays free."""
-    inner, outer = _ngon(r_in), _ngon(r_out)
+    inner, outer = ngon(r_in), ngon(r_out)
     meshes, elements = [], []
     for k in range(SIDES):
         j = (k + 1) % SIDES
@@ -161,22 +151,37 @@ def _ring_z(
     return meshes, elements
 
 
-def _side_prism(
-    outline_zy: Sequence[tuple[float, float]], x_lo: float, x_hi: float
-) -> tuple[trimesh.Trimesh, ConvexElement]:
-    """A prism over a convex side profile (z, y), extruded along X (windscreens, tail fins, canopies)."""
-    mesh = prism_mesh(outline_zy, x_lo, x_hi)  # vertices (z, x, y) in slots (0, 1, 2)
-    element = prism_element(outline_zy, x_lo, x_hi)
-    return _rotated(mesh, _YZX), _rotated_element(element, _YZX)
-
-
 def _frustum_y(r_lo: float, r_hi: float, y_lo: float, y_hi: float) -> tuple[trimesh.Trimesh, ConvexElement]:
     """Octagonal frustum along Y (cones): radius r_lo at y_lo, r_hi at y_hi."""
-    pts = [(x, y_lo, z) for x, z in _ngon(r_lo)] + [(x, y_hi, z) for x, z in _ngon(r_hi)]
+    pts = [(x, y_lo, z) for x, z in ngon(r_lo)] + [(x, y_hi, z) for x, z in ngon(r_hi)]
     mesh = trimesh.convex.convex_hull(np.array(pts))
     m = COLLISION_MARGIN
-    inset = [(x, y_lo + m, z) for x, z in _ngon(r_lo - m)] + [(x, y_hi - m, z) for x, z in _ngon(r_hi - m)]
+    inset = [(x, y_lo + m, z) for x, z in ngon(r_lo - m)] + [(x, y_hi - m, z) for x, z in ngon(r_hi - m)]
     return mesh, ConvexElement(np.array(inset))
+
+
+def _hollow_side_prism(
+    outline_zy: Sequence[tuple[float, float]], x_lo: float, x_hi: float
+) -> tuple[trimesh.Trimesh, list[ConvexElement]]:
+    """A side prism whose flat, whole-cell base takes studs: solid above the stud band, walls and tubes in it.
+
+    Returns the drawn body and the collision elements.
+    """
+    body, _ = side_prism(outline_zy, x_lo, x_hi)
+    zs, ys = [z for z, _ in outline_zy], [y for _, y in outline_zy]
+    bottom = min(ys)
+    window = [
+        (min(zs), bottom + SOLID_FLOOR),
+        (max(zs), bottom + SOLID_FLOOR),
+        (max(zs), max(ys)),
+        (min(zs), max(ys)),
+    ]
+    _, core = side_prism(clip_polygon(outline_zy, window), x_lo, x_hi)
+    base = [(x_lo, min(zs)), (x_hi, min(zs)), (x_hi, max(zs)), (x_lo, max(zs))]
+    tubes, pins = lattice_tubes(round((x_hi - x_lo) / STUD_PITCH), round((max(zs) - min(zs)) / STUD_PITCH))
+    centre = ((x_lo + x_hi) / 2, (min(zs) + max(zs)) / 2)
+    tubes, pins = ([(x + centre[0], z + centre[1]) for x, z in ps] for ps in (tubes, pins))
+    return body, [core, *underside_elements(base, bottom, tubes, pins)]
 
 
 def _box(lo: Sequence[float], hi: Sequence[float]) -> tuple[trimesh.Trimesh, ConvexElement]:
@@ -220,7 +225,7 @@ def axle_plate(class_id: int) -> BrickShape:
         "4600",
         "Plate 2 x 2 with 2 Wheel Pins",
         [box_mesh(lo, hi)],
-        [box_element(lo, hi)],
+        hollow_box_elements(lo, hi),
         entries,
         pins,
     )
@@ -271,7 +276,7 @@ def fender(class_id: int) -> BrickShape:
         "3788",
         "Car Mudguard 2 x 4 with Arches",
         [m for m, _ in parts],
-        [e for _, e in parts],
+        [*hollow_box_elements(centre_lo, centre_hi), *(e for _, e in parts[1:])],
         entries,
     )
 
@@ -293,7 +298,7 @@ def windscreen(
     Anti-studs on the whole base footprint, studs on the top rows listed (z of each row).
     """
     half = width * 10.0
-    body, element = _side_prism(profile, -half, half)
+    body, collision = _hollow_side_prism(profile, -half, half)
     zs = [p[0] for p in profile]
     depth = round((max(zs) - min(zs)) / 20.0)
     bottom = min(p[1] for p in profile)
@@ -301,7 +306,7 @@ def windscreen(
     base = [(x, z) for x, z in grid_positions(width, depth)]
     entries = _grid(STUD, Polarity.ANTI_STUD, base, bottom)
     entries += _grid(STUD, Polarity.STUD, [(x, z) for z in top_rows for x in xs], 0.0)
-    return _build(name, class_id, part, description, [body], [element], entries)
+    return _build(name, class_id, part, description, [body], collision, entries)
 
 
 def block(
@@ -312,7 +317,7 @@ def block(
     lo, hi = -half - [0.0, height, 0.0], half
     cells = grid_positions(nx, nz)
     entries = _grid(STUD, Polarity.STUD, cells, 0.0) + _grid(STUD, Polarity.ANTI_STUD, cells, -height)
-    return _build(name, class_id, part, description, [box_mesh(lo, hi)], [box_element(lo, hi)], entries)
+    return _build(name, class_id, part, description, [box_mesh(lo, hi)], hollow_box_elements(lo, hi), entries)
 
 
 CANOPY_HEIGHT = 88.0
@@ -326,7 +331,16 @@ def canopy(class_id: int) -> BrickShape:
     It has no studs: its only connection is the hinge (-) at the rear face, axis -Z (it slides off
     forwards), mated with the hinge plate 4315.
     """
-    body, element = _side_prism(CANOPY_PROFILE, -40.0, 40.0)
+    body, _ = side_prism(CANOPY_PROFILE, -40.0, 40.0)
+    # The real canopy is a hollow bubble whose rim stands over the studs below it: the collision stops
+    # SOLID_FLOOR above the rim.
+    window = [
+        (-40.0, -CANOPY_HEIGHT + SOLID_FLOOR),
+        (40.0, -CANOPY_HEIGHT + SOLID_FLOOR),
+        (40.0, 0.0),
+        (-40.0, 0.0),
+    ]
+    _, element = side_prism(clip_polygon(CANOPY_PROFILE, window), -40.0, 40.0)
     entries: list[_Entry] = [(HINGE, Polarity.ANTI_STUD, _frame((0.0, -4.0, 30.0), AXIS_NEG_Z))]
     return _build(
         "canopy_4x4", class_id, "2483", "Windscreen 4 x 4 x 3 2/3 Helicopter", [body], [element], entries
@@ -345,7 +359,7 @@ def hinge_plate(class_id: int) -> BrickShape:
         "4315",
         "Hinge Plate 1 x 4 with Fingers",
         [box_mesh(lo, hi)],
-        [box_element(lo, hi)],
+        hollow_box_elements(lo, hi),
         entries,
     )
 
@@ -361,7 +375,7 @@ _WING_3X8_LEFT = [(-x, z) for x, z in reversed(_WING_3X8_RIGHT)]
 
 def jet_plate(class_id: int) -> BrickShape:
     """Plate 1 x 2 with Jet Engine (3475, now LDraw 3475b): the engine hangs beside the plate on +X."""
-    plate = _box((-10.0, -PLATE_HEIGHT, -20.0), (10.0, 0.0, 20.0))
+    plate_lo, plate_hi = (-10.0, -PLATE_HEIGHT, -20.0), (10.0, 0.0, 20.0)
     engine_mesh, engine = _cylinder_z(10.0, -30.0, 30.0)
     offset = np.array([22.0, -4.0, 0.0])
     engine_mesh.apply_translation(offset)
@@ -374,8 +388,8 @@ def jet_plate(class_id: int) -> BrickShape:
         class_id,
         "3475",
         "Plate 1 x 2 with Jet Engine",
-        [plate[0], engine_mesh],
-        [plate[1], engine],
+        [box_mesh(plate_lo, plate_hi), engine_mesh],
+        [*hollow_box_elements(plate_lo, plate_hi), engine],
         entries,
         [pylon],
     )
@@ -397,7 +411,10 @@ def wing_cutout(class_id: int) -> BrickShape:
         "4859",
         "Wing 3 x 4 with 1 x 2 Cutout",
         [prism_mesh(p, y_lo, y_hi) for p in pieces],
-        [prism_element(p, y_lo, y_hi) for p in pieces],
+        [
+            *(prism_element(p, y_lo + SOLID_FLOOR, y_hi) for p in pieces),
+            *underside_elements(pieces[0], y_lo, [(0.0, 0.0)]),
+        ],
         entries,
     )
 
@@ -408,10 +425,10 @@ TAIL_PROFILE = [(-40.0, -TAIL_HEIGHT), (40.0, -TAIL_HEIGHT), (40.0, 0.0), (0.0, 
 
 def tail(class_id: int) -> BrickShape:
     """Tail 4 x 1 x 3 (3479): a swept fin, 1 wide, 4 long at its base (front -Z), 2 studs on its top."""
-    body, element = _side_prism(TAIL_PROFILE, -10.0, 10.0)
+    body, collision = _hollow_side_prism(TAIL_PROFILE, -10.0, 10.0)
     entries = _grid(STUD, Polarity.ANTI_STUD, [(0.0, z) for z in (-30.0, -10.0, 10.0, 30.0)], -TAIL_HEIGHT)
     entries += _grid(STUD, Polarity.STUD, [(0.0, 10.0), (0.0, 30.0)], 0.0)
-    return _build("tail_4x1x3", class_id, "3479", "Tail 4 x 1 x 3", [body], [element], entries)
+    return _build("tail_4x1x3", class_id, "3479", "Tail 4 x 1 x 3", [body], collision, entries)
 
 
 # ------------------------------------------------------------------------------------ rotor
@@ -433,7 +450,7 @@ def pin_tile(class_id: int) -> BrickShape:
         "2460",
         "Tile 2 x 2 with Pin",
         [box_mesh(lo, hi)],
-        [box_element(lo, hi)],
+        hollow_box_elements(lo, hi),
         entries,
         [pin],
     )
@@ -483,7 +500,7 @@ def headlight(class_id: int) -> BrickShape:
         "4070",
         "Brick 1 x 1 with Headlight",
         [box_mesh(lo, hi)],
-        [box_element(lo, hi)],
+        hollow_box_elements(lo, hi),
         entries,
     )
 
@@ -492,10 +509,13 @@ def round_part(
     class_id: int, name: str, part: str, description: str, height: float, top_stud: bool, cone: bool = False
 ) -> BrickShape:
     """A round 1x1 part (octagonal prism, or a frustum for the cone) with its anti-stud below."""
+    # The collision starts SOLID_FLOOR above the bottom: the stud below sits in the round hollow there.
     if cone:
-        body, element = _frustum_y(10.0, 6.0, -height, 0.0)
+        body, _ = _frustum_y(10.0, 6.0, -height, 0.0)
+        _, element = _frustum_y(10.0 + (6.0 - 10.0) * SOLID_FLOOR / height, 6.0, -height + SOLID_FLOOR, 0.0)
     else:
-        body, element = _cylinder_y(10.0, -height, 0.0)
+        body, _ = _cylinder_y(10.0, -height, 0.0)
+        _, element = _cylinder_y(10.0, -height + SOLID_FLOOR, 0.0)
     entries: list[_Entry] = [(STUD, Polarity.ANTI_STUD, _frame((0.0, -height, 0.0)))]
     if top_stud:
         entries.append((STUD, Polarity.STUD, _frame((0.0, 0.0, 0.0))))
@@ -507,7 +527,7 @@ def tile_1x1(class_id: int) -> BrickShape:
     lo, hi = (-10.0, -PLATE_HEIGHT, -10.0), (10.0, 0.0, 10.0)
     entries = [(STUD, Polarity.ANTI_STUD, _frame((0.0, -PLATE_HEIGHT, 0.0)))]
     return _build(
-        "tile_1x1", class_id, "3070", "Tile 1 x 1", [box_mesh(lo, hi)], [box_element(lo, hi)], entries
+        "tile_1x1", class_id, "3070", "Tile 1 x 1", [box_mesh(lo, hi)], hollow_box_elements(lo, hi), entries
     )
 
 
@@ -522,7 +542,7 @@ def jumper(class_id: int) -> BrickShape:
         "3794",
         "Plate 1 x 2 with 1 Stud (Jumper)",
         [box_mesh(lo, hi)],
-        [box_element(lo, hi)],
+        hollow_box_elements(lo, hi),
         entries,
     )
 
@@ -532,11 +552,12 @@ ANTENNA_MAST = 88.0
 
 def antenna(class_id: int) -> BrickShape:
     """Antenna 1 x 4 (3957): a 1x1 base (anti-stud below) and a thin mast with no snap at its tip."""
-    base = _box((-10.0, -PLATE_HEIGHT, -10.0), (10.0, 0.0, 10.0))
+    lo, hi = (-10.0, -PLATE_HEIGHT, -10.0), (10.0, 0.0, 10.0)
     mast_mesh, mast = _cylinder_y(2.5, 0.0, ANTENNA_MAST)
     entries = [(STUD, Polarity.ANTI_STUD, _frame((0.0, -PLATE_HEIGHT, 0.0)))]
+    collision = [*hollow_box_elements(lo, hi), mast]
     return _build(
-        "antenna_1x4", class_id, "3957", "Antenna 1 x 4", [base[0], mast_mesh], [base[1], mast], entries
+        "antenna_1x4", class_id, "3957", "Antenna 1 x 4", [box_mesh(lo, hi), mast_mesh], collision, entries
     )
 
 

@@ -64,15 +64,15 @@ RECT = re.compile(r"^(plate|brick)_(\d+)x(\d+)$")
 
 # Stud footprint (studs along x, along z) of every non-rectangular shape; rect shapes follow their bbox.
 FOOTPRINTS = {
-    "wing_3x6_right": (6, 3),
-    "wing_2x4_left": (4, 2),
+    "wing_3x6_right": (3, 6),
+    "wing_2x4_left": (2, 4),
     "plate_3x3_cut": (3, 3),
-    "wing_2x3_right": (3, 2),
+    "wing_2x3_right": (2, 3),
     "bracket_1x2_1x4": (2, 1),
     "plate_1x1_clip": (1, 1),
 }
-BRACKET_SIDE_Y = 2.0
-"""The documented exception: the bracket's side studs sit mid-height on its 20-LDU upright (y = 2)."""
+BRACKET_SIDE_Y = -10.0
+"""The documented exception: the bracket's side studs sit mid-height on its 20-LDU upright (y = -10)."""
 
 
 def footprint(shape: BrickShape) -> tuple[int, int]:
@@ -204,7 +204,7 @@ def test_snaps_on_the_lattice(name: str) -> None:
             assert name == "bracket_1x2_1x4", f"{name} has a horizontal snap"
             assert y == BRACKET_SIDE_Y
             assert x in {gx for gx, _ in grid_positions(4, 1)}  # the 1x4 upright's stud grid
-            assert z == 18.0
+            assert z == -14.0
 
 
 @pytest.mark.parametrize("name", ALL_NAMES)
@@ -251,8 +251,8 @@ def test_studs_on_top_anti_studs_below(name: str) -> None:
     assert all(s.position[1] == 0 for s in studs)  # LDraw origin: top face at y = 0
     height = 3 * PLATE_HEIGHT if name.startswith("brick") else PLATE_HEIGHT
     assert all(s.position[1] == -height for s in holes)
-    # Every top stud has a tube below it and vice versa (a full 1-layer part).
-    assert {tuple(s.position[[0, 2]]) for s in studs} == {tuple(s.position[[0, 2]]) for s in holes}
+    # Every top stud has an anti-stud below it (the real wings have a few more anti-studs than studs).
+    assert {tuple(s.position[[0, 2]]) for s in studs} <= {tuple(s.position[[0, 2]]) for s in holes}
     # Studs first, then anti-studs.
     pols = list(shape.snap_polarities)
     assert pols == sorted(pols, reverse=True)
@@ -268,12 +268,14 @@ def test_rect_dimensions(name: str) -> None:
     height = 3 * PLATE_HEIGHT if name.startswith("brick") else PLATE_HEIGHT
     assert np.array_equal(shape.bbox[0], [-nx * 10, -height, -nz * 10])
     assert np.array_equal(shape.bbox[1], [nx * 10, STUD_HEIGHT, nz * 10])
-    (element,) = shape.collision
-    assert element.is_axis_box()
-    assert np.allclose(element.vertices.min(axis=0), shape.bbox[0] + COLLISION_MARGIN)
+    # A solid core above the stud band, walls around the hollow underside, and one box per stud.
+    boxes = [e for e in shape.collision if e.is_axis_box()]
+    assert len(boxes) >= 1 + 4 + nx * nz
+    lo = np.min([e.vertices.min(axis=0) for e in shape.collision], axis=0)
+    hi = np.max([e.vertices.max(axis=0) for e in shape.collision], axis=0)
+    assert np.allclose(lo, shape.bbox[0] + COLLISION_MARGIN)
     assert np.allclose(
-        element.vertices.max(axis=0),
-        [nx * 10 - COLLISION_MARGIN, -COLLISION_MARGIN, nz * 10 - COLLISION_MARGIN],
+        hi, [nx * 10 - COLLISION_MARGIN, STUD_HEIGHT - 2 * COLLISION_MARGIN, nz * 10 - COLLISION_MARGIN]
     )
 
 
@@ -295,52 +297,30 @@ def test_mesh_is_a_closed_surface_for_plain_parts() -> None:
         assert all(piece.is_watertight for piece in shape.mesh.split(only_watertight=False))
 
 
-def test_wedges_have_the_cut_outline() -> None:
-    wing = shape_by_name("wing_3x6_right")
-    # Cells on the far side of the diagonal (x=60,z=-10) -> (x=-20,z=30) carry no studs.
-    cells = {tuple(p) for p in wing.snap_positions[:, [0, 2]].tolist()}
-    assert (50.0, 20.0) not in cells and (10.0, 20.0) not in cells and (50.0, 0.0) not in cells
-    assert (-30.0, 20.0) in cells and (30.0, -20.0) in cells and (10.0, 0.0) in cells
-    assert len(wing.snaps) == 24
-    assert len(shape_by_name("plate_3x3_cut").snaps) == 2 * 6
-    assert len(shape_by_name("wing_2x4_left").snaps) == 2 * 5
-    assert len(shape_by_name("wing_2x3_right").snaps) == 2 * 4
-
-
-def test_left_wing_is_a_mirror_of_a_right_wing_outline() -> None:
-    left = shape_by_name("wing_2x4_left")
-    cells = {tuple(p) for p in left.snap_positions[:, [0, 2]].tolist()}
-    mirrored = {(x, -z) for x, z in cells}
-    assert cells != mirrored  # chiral
-    # The left wing's full row is at -z, the cut row at +z.
-    assert {(x, z) for x, z in cells if z < 0} == {(-30.0, -10.0)}
-    assert len({(x, z) for x, z in cells if z > 0}) == 4
-
-
 def test_bracket_has_side_facing_studs() -> None:
     bracket = shape_by_name("bracket_1x2_1x4")
     side = [s for s in bracket.snaps if abs(s.axis[1]) < 1e-9]
     assert len(side) == 4
     for snap in side:
         assert snap.polarity == Polarity.STUD
-        assert np.array_equal(snap.axis, [0.0, 0.0, 1.0])
-        assert snap.position[2] == 18.0  # the upright's outer face
+        assert np.array_equal(snap.axis, [0.0, 0.0, -1.0])
+        assert snap.position[2] == -14.0  # the upright's outer face
     assert sorted(s.position[0] for s in side) == [-30.0, -10.0, 10.0, 30.0]
-    # The side studs stand on the upright: inside its x/y span, on its +z face.
+    # The side studs stand on the upright: inside its x/y span, on its -z face.
     upright = max(bracket.collision, key=lambda e: float(np.ptp(e.vertices[:, 1])))
     lo, hi = upright.vertices.min(axis=0), upright.vertices.max(axis=0)
-    assert hi[2] == pytest.approx(18.0 - COLLISION_MARGIN)
+    assert lo[2] == pytest.approx(-14.0 + COLLISION_MARGIN)
     for snap in side:
         assert lo[0] < snap.position[0] - 6 and snap.position[0] + 6 < hi[0]
         assert lo[1] < snap.position[1] - 6 and snap.position[1] + 6 < hi[1]
-    assert bracket.bbox[1, 2] == 18.0 + STUD_HEIGHT
+    assert bracket.bbox[0, 2] == -14.0 - STUD_HEIGHT
 
 
 def test_clip_plate_clip_is_geometry_only() -> None:
     clip = shape_by_name("plate_1x1_clip")
     assert len(clip.snaps) == 2
-    assert len(clip.collision) == 2
-    assert clip.bbox[1, 2] > 10.0  # the clip sticks out of the 1x1 footprint
+    assert clip.bbox[0, 2] == -28.0  # the ring sticks out of the 1x1 footprint on the -z side
+    assert clip.bbox[1, 2] == 10.0
 
 
 # ------------------------------------------------------------------------- symmetry

@@ -1,5 +1,8 @@
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -258,7 +261,10 @@ def test_wheel_and_tyre_mount_sideways_and_come_off_outwards() -> None:
 
 def test_canopy_hangs_from_the_hinge_and_slides_forwards() -> None:
     scene = Scene()
-    base = scene.add(shape_by_name("plate_4x4"), 1, np.eye(4))
+    # A base only under the hinge plate: the canopy hangs down in front of it, over nothing.
+    base = scene.add(
+        shape_by_name("plate_1x4"), 1, np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 30], [0, 0, 0, 1.0]])
+    )
     hinge = scene.add(
         shape_by_name("hinge_plate_1x4"),
         1,
@@ -321,3 +327,12 @@ def test_vehicle_parts_survive_ldraw_round_trip() -> None:
     back = scene_from_text(scene_to_text(scene, name="t", kind="mpd"))
     assert [i.shape.name for i in back.instances()] == ["plate_2x16", "brick_1x1_headlight"]
     assert back.edges() == scene.edges()
+
+
+def test_vehicle_parts_build_without_importing_the_catalog() -> None:
+    # The catalog imports vehicle_parts; the reverse would be an import cycle.
+    code = (
+        "import sys; from common.bricks.vehicle_parts import VEHICLE_FACTORIES; VEHICLE_FACTORIES[0](); "
+        "assert 'common.bricks.catalog' not in sys.modules, 'vehicle_parts imported the catalog'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
