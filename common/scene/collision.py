@@ -14,6 +14,12 @@ from common.bricks.shape import CLEARANCE, BrickShape, ConvexElement
 _AXIS_ROTATIONS: dict[bytes, int] = {(r + 0.0).tobytes(): i for i, r in enumerate(ORTHOGONAL_ROTATIONS)}
 """Exact bytes of the 24 axis-aligned rotations (adding 0.0 turns -0.0 into 0.0) -> index."""
 
+_FINE_CACHE_LIMIT = 1 << 18
+"""Entries of the fine-check memo (group pair and relative lattice offset -> hit) before it is reset."""
+
+Group = tuple[ConvexElement, ...]
+"""The collision elements of one shape (static, or swept along a snap)."""
+
 
 @functools.lru_cache(maxsize=4096)
 def static_elements(shape: BrickShape) -> tuple[ConvexElement, ...]:
@@ -53,16 +59,19 @@ class _Turned:
     Baking the turn into the geometry keeps every object unrotated and its bounding box tight.
     """
 
-    __slots__ = ("box", "centre", "convex")
+    __slots__ = ("box", "centre", "convex", "hi", "lo")
 
     def __init__(self, element: ConvexElement, rotation: np.ndarray) -> None:
         lo, hi = element.vertices.min(axis=0), element.vertices.max(axis=0)
         self.centre = rotation @ ((lo + hi) / 2.0)
         """Centre of the turned element in the brick frame (the fcl object's position there)."""
+        half = np.abs(rotation) @ (hi - lo) / 2.0
+        self.lo, self.hi = self.centre - half, self.centre + half
+        """Bounding box of the turned element in the brick frame."""
         self.box: tuple[float, float, float] | None = None
         self.convex: tuple[np.ndarray, int, np.ndarray] | None = None
         if element.is_axis_box():
-            x, y, z = (np.abs(rotation) @ (hi - lo)).tolist()
+            x, y, z = (2.0 * half).tolist()
             self.box = (x, y, z)
         else:
             vertices, count, faces = _hull(element)
@@ -74,6 +83,31 @@ class _Turned:
             return fcl.Box(*self.box)
         assert self.convex is not None
         return fcl.Convex(*self.convex)
+
+
+class _TurnedGroup:
+    """A layer of elements under one axis-aligned turn: one fcl stand-in plus each element's box.
+
+    A single element stands for itself (its fcl result is final); a layer of several is stood in for
+    by its bounding box, and a hit on that box is settled element by element (CollisionWorld._fine).
+    """
+
+    __slots__ = ("centre", "elements", "exact", "his", "is_box", "los", "pieces", "proxy")
+
+    def __init__(self, group: Group, index: int) -> None:
+        self.elements = group
+        self.pieces = [_turned(e, index) for e in group]
+        self.los = np.stack([p.lo for p in self.pieces])
+        self.his = np.stack([p.hi for p in self.pieces])
+        self.is_box = np.array([p.box is not None for p in self.pieces])
+        self.exact = len(self.pieces) == 1
+        lo, hi = self.los.min(axis=0), self.his.max(axis=0)
+        self.centre = self.pieces[0].centre if self.exact else (lo + hi) / 2.0
+        self.proxy: tuple[float, float, float] | None = None if self.exact else tuple((hi - lo).tolist())
+
+    def geometry(self) -> fcl.CollisionGeometry:
+        """A new fcl geometry: the element itself, or the layer's bounding box."""
+        return self.pieces[0].geometry() if self.proxy is None else fcl.Box(*self.proxy)
 
 
 @functools.lru_cache(maxsize=65536)
@@ -90,16 +124,30 @@ def _turned(element: ConvexElement, index: int) -> _Turned:
 
 
 @functools.lru_cache(maxsize=262144)
-def _turned_query(element: ConvexElement, index: int) -> tuple[fcl.CollisionObject, np.ndarray]:
-    # One reusable, unrotated query object per (element, turn); re-posing it is a translation.
-    piece = _turned(element, index)
-    return fcl.CollisionObject(piece.geometry(), fcl.Transform()), piece.centre
+def _turned_group(group: Group, index: int) -> _TurnedGroup:
+    return _TurnedGroup(group, index)
 
 
-@functools.lru_cache(maxsize=65536)
-def _local_query(element: ConvexElement) -> tuple[fcl.CollisionObject, np.ndarray]:
-    # Queries at poses that are not axis-aligned keep the rotation in the fcl transform.
-    return fcl.CollisionObject(element.fcl_geometry(), fcl.Transform()), element.fcl_offset
+@functools.lru_cache(maxsize=262144)
+def _turned_query(group: Group, index: int) -> tuple[fcl.CollisionObject, _TurnedGroup]:
+    # One reusable, unrotated query object per (layer, turn); re-posing it is a translation.
+    turned = _turned_group(group, index)
+    return fcl.CollisionObject(turned.geometry(), fcl.Transform()), turned
+
+
+@functools.lru_cache(maxsize=262144)
+def _piece_object(element: ConvexElement, index: int, side: int) -> fcl.CollisionObject:
+    # Reusable objects for element-against-element checks; one per side, since a layer can meet itself.
+    return fcl.CollisionObject(_turned(element, index).geometry(), fcl.Transform())
+
+
+def _group_box(group: Group) -> tuple[fcl.CollisionGeometry, np.ndarray]:
+    """Fcl stand-in for a layer at a pose that is not axis-aligned, and its centre in the brick frame."""
+    if len(group) == 1:
+        return group[0].fcl_geometry(), group[0].fcl_offset
+    verts = np.concatenate([e.vertices for e in group])
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    return fcl.Box(*(hi - lo)), (lo + hi) / 2.0
 
 
 def _fcl_transform(pose: np.ndarray, offset: np.ndarray) -> fcl.Transform:
@@ -107,46 +155,64 @@ def _fcl_transform(pose: np.ndarray, offset: np.ndarray) -> fcl.Transform:
     return fcl.Transform(rot, rot @ offset + pose[:3, 3])
 
 
-class CollisionWorld:
-    """The fcl broadphase of one scene: one fcl object per collision element of every instance.
+class _Entry:
+    """One broadphase object of an instance: its layer, turn, and where it sits in the brick frame."""
 
-    Instances at axis-aligned poses (all lattice poses) get geometry turned into world axes, so
-    every fcl object is unrotated and its broadphase box tight. Query objects are cached per
-    (element, turn) and reused, so a check costs one broadphase query per element plus a
-    narrowphase only for pairs whose boxes really overlap.
+    __slots__ = ("geom_id", "group", "index", "obj", "offset", "turned")
+
+    def __init__(self, group: Group, index: int | None, pose: np.ndarray) -> None:
+        self.group, self.index = group, index
+        self.turned = None if index is None else _turned_group(group, index)
+        if self.turned is None:
+            geom, self.offset = _group_box(group)
+            self.obj = fcl.CollisionObject(geom, _fcl_transform(pose, self.offset))
+        else:
+            geom, self.offset = self.turned.geometry(), self.turned.centre
+            self.obj = fcl.CollisionObject(geom, fcl.Transform(self.offset + pose[:3, 3]))
+        self.geom_id = id(geom)
+
+    @property
+    def exact(self) -> bool:
+        return len(self.group) == 1
+
+
+class CollisionWorld:
+    """The fcl broadphase of one scene: one fcl object per layer of collision elements of every instance.
+
+    Instances at axis-aligned poses (all lattice poses) get geometry turned into world axes, so every
+    fcl object is unrotated and its broadphase box tight. A layer of several elements (studs, the
+    walls and tubes under a part) is one box in the broadphase; when two such boxes meet, the elements
+    are compared pairwise, and the answer is remembered per layer pair and lattice offset, since
+    stacked bricks meet in the same few ways over and over.
     """
 
     def __init__(self) -> None:
         self._manager = fcl.DynamicAABBTreeCollisionManager()
-        # instance -> (turn index or None, [(fcl object, position of the object in the brick frame, geom id)])
-        self._objects: dict[int, tuple[int | None, list[tuple[fcl.CollisionObject, np.ndarray, int]]]] = {}
+        self._objects: dict[int, tuple[int | None, list[_Entry]]] = {}
         self._shapes: dict[int, BrickShape] = {}
-        self._owner: dict[int, int] = {}  # id(python fcl geometry) -> instance id
+        self._poses: dict[int, np.ndarray] = {}
+        self._owner: dict[int, tuple[int, _Entry]] = {}  # id(python fcl geometry) -> (instance id, entry)
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=True)
+        self._fine_memo: dict[tuple[object, object, tuple[float, float, float]], bool] = {}
 
     def _register(self, instance_id: int, shape: BrickShape, pose: np.ndarray) -> None:
         index = _axis_index(pose[:3, :3])
-        objs = []
-        for element in shape.collision:
-            if index is None:
-                geom, offset = element.fcl_geometry(), element.fcl_offset
-                obj = fcl.CollisionObject(geom, _fcl_transform(pose, offset))
-            else:
-                piece = _turned(element, index)
-                geom, offset = piece.geometry(), piece.centre
-                obj = fcl.CollisionObject(geom, fcl.Transform(offset + pose[:3, 3]))
-            self._owner[id(geom)] = instance_id
-            objs.append((obj, offset, id(geom)))
-            self._manager.registerObject(obj)
-        self._objects[instance_id] = (index, objs)
+        entries = []
+        entry = _Entry(static_elements(shape), index, pose)
+        self._owner[entry.geom_id] = (instance_id, entry)
+        entries.append(entry)
+        self._manager.registerObject(entry.obj)
+        self._objects[instance_id] = (index, entries)
         self._shapes[instance_id] = shape
+        self._poses[instance_id] = pose.copy()
 
     def _unregister(self, instance_id: int) -> None:
-        _, objs = self._objects.pop(instance_id)
+        _, entries = self._objects.pop(instance_id)
         del self._shapes[instance_id]
-        for obj, _, geom_id in objs:
-            self._manager.unregisterObject(obj)
-            del self._owner[geom_id]
+        del self._poses[instance_id]
+        for entry in entries:
+            self._manager.unregisterObject(entry.obj)
+            del self._owner[entry.geom_id]
 
     def add(self, instance_id: int, shape: BrickShape, pose: np.ndarray) -> None:
         """Register an instance's elements at a pose."""
@@ -162,17 +228,19 @@ class CollisionWorld:
 
     def move(self, instance_id: int, pose: np.ndarray) -> None:
         """Move a registered instance to a new pose."""
-        index, objs = self._objects[instance_id]
+        index, entries = self._objects[instance_id]
         new_index = _axis_index(pose[:3, :3])
         if new_index is not None and new_index == index:  # a translation: re-position the objects
             translation = pose[:3, 3]
-            for obj, offset, _ in objs:
-                obj.setTranslation(offset + translation)
-                self._manager.update(obj)
+            for entry in entries:
+                entry.obj.setTranslation(entry.offset + translation)
+                self._manager.update(entry.obj)
+            self._poses[instance_id] = pose.copy()
         elif new_index is None and index is None:
-            for obj, offset, _ in objs:
-                obj.setTransform(_fcl_transform(pose, offset))
-                self._manager.update(obj)
+            for entry in entries:
+                entry.obj.setTransform(_fcl_transform(pose, entry.offset))
+                self._manager.update(entry.obj)
+            self._poses[instance_id] = pose.copy()
         else:  # the turn changed: the turned geometry changes with it
             shape = self._shapes[instance_id]
             self._unregister(instance_id)
@@ -184,6 +252,7 @@ class CollisionWorld:
         self._manager.clear()
         self._objects.clear()
         self._shapes.clear()
+        self._poses.clear()
         self._owner.clear()
 
     def first_hit(
@@ -191,31 +260,53 @@ class CollisionWorld:
     ) -> int | None:
         """Instance id of the first registered instance the elements at pose overlap, or None."""
         hit: list[int] = []
+        index = _axis_index(pose[:3, :3])
+        group = elements
+        if index is None:
+            geom, offset = _group_box(group)
+            query = fcl.CollisionObject(geom, _fcl_transform(pose, offset))
+        else:
+            query, turned = _turned_query(group, index)
+            query.setTranslation(turned.centre + pose[:3, 3])
 
         def callback(o1: fcl.CollisionObject, o2: fcl.CollisionObject, _: object) -> bool:
             result = fcl.CollisionResult()
             if not fcl.collide(o1, o2, self._request, result):
                 return False
             contact = result.contacts[0]
-            owner = self._owner.get(id(contact.o1), self._owner.get(id(contact.o2)))
-            if owner is None or owner == ignore:
+            found = self._owner.get(id(contact.o1), self._owner.get(id(contact.o2)))
+            if found is None or found[0] == ignore:
+                return False
+            owner, entry = found
+            exact = len(group) == 1 and entry.exact
+            if not exact and not self._fine(group, index, pose, entry, self._poses[owner]):
                 return False
             hit.append(owner)
             return True
 
-        index = _axis_index(pose[:3, :3])
-        translation = pose[:3, 3]
-        for element in elements:
-            if index is None:
-                query, offset = _local_query(element)
-                query.setTransform(_fcl_transform(pose, offset))
-            else:
-                query, offset = _turned_query(element, index)
-                query.setTranslation(offset + translation)
-            self._manager.collide(query, None, callback)
-            if hit:
-                return hit[0]
-        return None
+        self._manager.collide(query, None, callback)
+        return hit[0] if hit else None
+
+    def _fine(
+        self, group: Group, index: int | None, pose: np.ndarray, entry: _Entry, other_pose: np.ndarray
+    ) -> bool:
+        """Whether any element of a query layer at pose overlaps any element of a registered layer."""
+        if index is None or entry.turned is None:
+            return _fine_general(group, pose, entry.group, other_pose)
+        mine, theirs = _turned_group(group, index), entry.turned
+        offset = other_pose[:3, 3] - pose[:3, 3]
+        key = (
+            mine,
+            theirs,
+            (round(float(offset[0]), 6), round(float(offset[1]), 6), round(float(offset[2]), 6)),
+        )
+        known = self._fine_memo.get(key)
+        if known is None:
+            if len(self._fine_memo) >= _FINE_CACHE_LIMIT:
+                self._fine_memo.clear()
+            known = _fine_turned(mine, theirs, index, entry.index, np.array(key[2]))
+            self._fine_memo[key] = known
+        return known
 
     def static_hit(self, shape: BrickShape, pose: np.ndarray, ignore: int | None = None) -> int | None:
         """The instance that the shape at pose interpenetrates, or None (touching is allowed)."""
@@ -226,3 +317,35 @@ class CollisionWorld:
     ) -> int | None:
         """The instance blocking the shape at pose from sliding off along a snap, or None."""
         return self.first_hit(swept_elements(shape, snap_index), pose, ignore)
+
+
+def _fine_turned(
+    mine: _TurnedGroup, theirs: _TurnedGroup, index: int, other_index: int | None, offset: np.ndarray
+) -> bool:
+    """Element-pair overlap of two turned layers, the second shifted by offset (both unrotated)."""
+    los, his = theirs.los + offset, theirs.his + offset
+    # Closed intervals, as fcl's: shrunk elements that just touch are a 1 LDU overlap of the parts.
+    meet = ((mine.los[:, None] <= his[None]) & (los[None] <= mine.his[:, None])).all(axis=2)
+    for i, j in zip(*np.nonzero(meet), strict=True):
+        if mine.is_box[i] and theirs.is_box[j]:
+            return True
+        assert other_index is not None
+        a = _piece_object(mine.elements[i], index, 0)
+        b = _piece_object(theirs.elements[j], other_index, 1)
+        a.setTranslation(mine.pieces[i].centre)
+        b.setTranslation(theirs.pieces[j].centre + offset)
+        if fcl.collide(a, b, fcl.CollisionRequest()):
+            return True
+    return False
+
+
+def _fine_general(group: Group, pose: np.ndarray, other: Group, other_pose: np.ndarray) -> bool:
+    """Element-pair overlap of two layers at any poses (the slow path, off the lattice)."""
+    request = fcl.CollisionRequest()
+    for a in group:
+        oa = fcl.CollisionObject(a.fcl_geometry(), _fcl_transform(pose, a.fcl_offset))
+        for b in other:
+            ob = fcl.CollisionObject(b.fcl_geometry(), _fcl_transform(other_pose, b.fcl_offset))
+            if fcl.collide(oa, ob, request):
+                return True
+    return False

@@ -35,7 +35,7 @@ BRICK = "brick_2x4"  # 80 along x, 40 along z, body y in [-24, 0]
         at(0, 0, 40),  # side by side along z
         at(0, 0, -40),
         at(80, 0, 40),  # edge to edge
-        at(0, 24, 0),  # stacked (studs sit in the upper brick: not collision geometry)
+        at(0, 24, 0),  # stacked (the studs sit in the upper brick's hollow underside)
         at(0, -24, 0),  # below
         at(20, 24, 20),  # offset stack
         at(60, 0, 0, quarter=1),  # turned: x in [40, 80]
@@ -134,17 +134,17 @@ def test_many_moves_keep_the_broadphase_consistent() -> None:
 # ------------------------------------------------------------------------- wedges
 
 
+# wing_3x6_right (54383) in the catalog frame: straight edge at x = -30, its cut edge from (-10, -60) to
+# (30, 60); 1x1 cells on its stud lattice (x in {-20, 0, 20, ...}, z odd multiples of 10).
 @pytest.mark.parametrize(
     "cell, hits",
     [
-        ((50, 20), False),  # beyond the diagonal cut, inside the wing's bounding box
-        ((30, 20), False),  # touches the diagonal at one corner only
-        ((50, 10), False),  # touches the diagonal at one corner only
-        ((30, 0), True),  # straddles the diagonal
-        ((40, 10), True),
-        ((20, 20), True),
-        ((-50, 20), True),  # a full cell of the wing
-        ((70, 0), False),  # beside the wing
+        ((20, -30), False),  # beyond the cut edge, inside the wing's bounding box
+        ((20, -10), False),  # touches the cut edge at one corner only
+        ((20, 30), True),  # straddles the cut edge
+        ((0, -30), True),
+        ((-20, 10), True),  # a full cell of the wing
+        ((40, 10), False),  # beside the wing
     ],
 )
 def test_wing_collides_along_its_diagonal(cell: tuple[int, int], hits: bool) -> None:
@@ -163,7 +163,7 @@ def test_turned_wing_diagonal(quarter: int) -> None:
     world = CollisionWorld()
     world.add(1, shape_by_name("wing_3x6_right"), transform(r))
     brick = shape_by_name("brick_1x1")
-    beyond, straddle = r @ [50.0, 0.0, 20.0], r @ [30.0, 0.0, 0.0]
+    beyond, straddle = r @ [20.0, 0.0, -30.0], r @ [20.0, 0.0, 30.0]
     assert world.static_hit(brick, transform(translation=beyond)) is None
     assert world.static_hit(brick, transform(translation=straddle)) == 1
 
@@ -171,7 +171,7 @@ def test_turned_wing_diagonal(quarter: int) -> None:
 def test_wing_slide_is_blocked_only_by_bricks_over_the_wing() -> None:
     wing = shape_by_name("wing_3x6_right")
     up_snap = next(s.index for s in wing.snaps if s.polarity == Polarity.ANTI_STUD)  # leaves along +y
-    for cell, blocks in (((50, 20), False), ((30, 0), True), ((-30, 0), True)):
+    for cell, blocks in (((20, -30), False), ((20, 30), True), ((-20, 10), True)):
         world = world_with(("wing_3x6_right", np.eye(4)), ("brick_1x1", at(cell[0], 40, cell[1])))
         assert (world.slide_hit(wing, np.eye(4), up_snap, ignore=1) == 2) is blocks, cell
 
@@ -223,11 +223,11 @@ def test_slide_length_is_thickness_plus_clearance(top: float, blocked: bool) -> 
 
 def test_side_stud_slides_horizontally() -> None:
     bracket = shape_by_name("bracket_1x2_1x4")
-    side = next(s.index for s in bracket.snaps if s.axis[2] == 1)
-    assert np.array_equal(bracket.snaps[side].release_direction, [0, 0, -1])
-    # Bracket spans z in [-10, 22]: it slides 32 + 24 = 56 towards -z, its body down to z = -66.
-    near = world_with(("bracket_1x2_1x4", np.eye(4)), ("brick_1x1", at(0, 0, -70)))
-    far = world_with(("bracket_1x2_1x4", np.eye(4)), ("brick_1x1", at(0, 0, -76)))
+    side = next(s.index for s in bracket.snaps if s.axis[2] == -1)
+    assert np.array_equal(bracket.snaps[side].release_direction, [0, 0, 1])
+    # Bracket spans z in [-18, 10]: it slides 28 + 24 = 52 towards +z, its body up to z = 62.
+    near = world_with(("bracket_1x2_1x4", np.eye(4)), ("brick_1x1", at(0, 0, 70)))
+    far = world_with(("bracket_1x2_1x4", np.eye(4)), ("brick_1x1", at(0, 0, 76)))
     assert near.slide_hit(bracket, np.eye(4), side, ignore=1) == 2
     assert far.slide_hit(bracket, np.eye(4), side, ignore=1) is None
     top = next(s.index for s in bracket.snaps if s.axis[1] == 1 and s.polarity == Polarity.STUD)

@@ -92,13 +92,14 @@ def test_side_by_side_bricks_are_not_connected() -> None:
 
 def test_distance_tolerance() -> None:
     b = shape_by_name("plate_1x1")
+    # Off the lattice the studs collide; this checks the connection rule alone.
     scene = Scene()
     scene.add(b, 1, np.eye(4))
-    scene.add(b, 1, at(CONNECT_DISTANCE, 8, 0))
+    scene.add(b, 1, at(CONNECT_DISTANCE, 8, 0), check_collision=False)
     assert len(scene.edges()) == 2
     scene = Scene()
     scene.add(b, 1, np.eye(4))
-    scene.add(b, 1, at(CONNECT_DISTANCE + 0.5, 8, 0))
+    scene.add(b, 1, at(CONNECT_DISTANCE + 0.5, 8, 0), check_collision=False)
     assert scene.edges() == []
 
 
@@ -117,7 +118,7 @@ def bracket_with_side_plate() -> tuple[Scene, int, int]:
     bracket = shape_by_name("bracket_1x2_1x4")
     plate = shape_by_name("plate_1x4")
     b = scene.add(bracket, 1, np.eye(4))
-    side_stud = next(s.index for s in bracket.snaps if s.axis[2] == 1)  # x = -30
+    side_stud = next(s.index for s in bracket.snaps if s.axis[2] == -1)  # x = -30
     anti = next(s.index for s in plate.snaps if s.polarity == Polarity.ANTI_STUD)  # x = -30
     poses = edits.mating_poses(plate, anti, bracket.snaps[side_stud].frame, np.eye(4))
     p = scene.add(plate, 4, poses[0])
@@ -127,14 +128,14 @@ def bracket_with_side_plate() -> tuple[Scene, int, int]:
 def test_side_attachment_on_bracket_studs() -> None:
     scene, b, p = bracket_with_side_plate()
     bracket = scene[b].shape
-    side = {s.index for s in bracket.snaps if s.axis[2] == 1}
+    side = {s.index for s in bracket.snaps if s.axis[2] == -1}
     forward = [e for e in scene.edges() if e[0] == b]
     assert len(forward) == 4
     assert {e[2] for e in forward} == side
     assert len(scene.edges()) == 8
-    # The plate's insertion axis is horizontal: its studs face +z.
+    # The plate's insertion axis is horizontal: its studs face -z.
     _, axes = scene.connections.world_snaps(p)
-    assert np.allclose(axes, [0.0, 0.0, 1.0])
+    assert np.allclose(axes, [0.0, 0.0, -1.0])
     check_edge_geometry(scene)
 
 
@@ -152,7 +153,7 @@ def test_side_attachment_via_pick_and_place() -> None:
     forward = [e for e in scene.edges() if e[0] == b]
     assert len(forward) == 4
     assert (b, p, 3, anti) in scene.edges()
-    assert all(bracket.snaps[e[2]].axis[2] == 1 for e in forward)
+    assert all(bracket.snaps[e[2]].axis[2] == -1 for e in forward)
     check_edge_geometry(scene)
 
 
@@ -290,8 +291,8 @@ def test_incremental_updates_equal_rebuild_with_raw_moves() -> None:
     rng = np.random.default_rng(5)
     scene = Scene()
     b = shape_by_name("plate_1x2")
-    for i in range(12):
-        scene.add(b, 1, at(0, 8 * i, 0, quarter=i % 2))
+    for i in range(12):  # crossed 1x2 plates are half a stud off each other's lattice: no collision checks
+        scene.add(b, 1, at(0, 8 * i, 0, quarter=i % 2), check_collision=False)
     connected_seen = 0
     for _ in range(300):
         iid = int(rng.integers(1, 13))
@@ -331,7 +332,7 @@ def test_incremental_updates_equal_rebuild_on_the_vehicle() -> None:
     rng = np.random.default_rng(11)
     scene = vehicle_scene()
     successes = 0
-    for _ in range(120):
+    for _ in range(160):  # studs refuse off-lattice moves, so fewer random edits succeed
         result = random_edit(scene, rng, ["plate_2x4", "brick_1x2", "wing_2x4_left"])
         if result.ok:
             successes += 1
