@@ -1,0 +1,52 @@
+"""`instructionet train` and `eval`: bad input is `error: ...` with status 2; eval prints the table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from common.cli import main
+from common.train.config import train_preset
+from common.train.loop import Trainer
+from tests.fakes import FakeRenderer
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["train", "--preset", "rc3", "--out", "RUN"], "unknown training preset 'rc3'"),
+        (["train", "--out", "RUN", "--minutes", "0"], "argument --minutes: must be > 0 minutes"),
+        (["train", "--out", "RUN", "--frames", "-5"], "argument --frames: must be an integer >= 1"),
+        (["train", "--out", "RUN", "--device", "tpu"], "argument --device: invalid choice"),
+        (["eval", "--checkpoint", "nowhere"], "no checkpoint there"),
+        (["eval", "--checkpoint", "RUN", "--episodes", "0"], "argument --episodes: must be an integer >= 1"),
+    ],
+)
+def test_bad_input_is_a_clear_error(
+    argv: list[str],
+    expected: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "error: " in err and expected in err, err
+    assert not (tmp_path / "RUN").exists()
+
+
+@pytest.mark.egl
+def test_eval_prints_the_table_and_writes_the_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = train_preset(
+        "rc2-cpu", envs=1, steps_per_epoch=8, samples_per_epoch=8, batch_size=8, env={"max_steps": 30}
+    )
+    trainer = Trainer(config, tmp_path / "run", renderer=FakeRenderer)
+    trainer.run(frames=8, progress=False)
+    trainer.close()
+    assert main(["eval", "--checkpoint", str(tmp_path / "run"), "--episodes", "2"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["dataset"] == "rc-2" and row["episodes"] == 2 and row["policy_version"] == 1
+    assert {"f1b", "f1e", "f1a", "aed"} <= set(row) and Path(row["csv"]).is_file()

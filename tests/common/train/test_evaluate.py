@@ -1,0 +1,52 @@
+"""Evaluation: the policy alone (or after the expert's break phase) on test scenes, scored by the env."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import torch
+
+from common.policy.act import LearnedPolicy
+from common.policy.config import preset
+from common.policy.network import InstructioNet
+from common.rollout.policy import ExpertPolicy
+from common.train.evaluate import evaluate, table, write_csv
+from tests.fakes import FakeRenderer
+
+
+def _untrained() -> LearnedPolicy:
+    torch.manual_seed(0)
+    return LearnedPolicy(InstructioNet(preset("tiny")), sample=False)
+
+
+def test_the_expert_alone_scores_perfectly() -> None:
+    results = evaluate(
+        ExpertPolicy(), dataset="rc-2", episodes=3, expert_instructions=True, renderer=FakeRenderer()
+    )
+    assert table(results) == {"f1b": 1.0, "f1e": 1.0, "f1a": 1.0, "aed": 0.0, "episodes": 3}
+
+
+def test_an_untrained_policy_is_scored_and_written(tmp_path: Path) -> None:
+    results = evaluate(
+        _untrained(), dataset="rc-2", episodes=2, env_options={"max_steps": 40}, renderer=FakeRenderer()
+    )
+    assert [r.index for r in results] == [0, 1]
+    assert all(r.terminated or r.truncated for r in results)
+    row = table(results)
+    assert 0.0 <= row["f1a"] < 1.0 and row["episodes"] == 2
+    write_csv(results, tmp_path / "eval.csv")
+    rows = list(csv.DictReader(open(tmp_path / "eval.csv", encoding="utf-8")))
+    assert [r["index"] for r in rows] == ["0", "1"] and set(rows[0]) >= {"f1b", "f1e", "f1a", "aed", "steps"}
+
+
+def test_expert_instructions_let_the_expert_break_and_the_policy_make() -> None:
+    results = evaluate(
+        _untrained(),
+        dataset="rc-2",
+        episodes=1,
+        expert_instructions=True,
+        env_options={"max_steps": 60},
+        renderer=FakeRenderer(),
+    )
+    assert results[0].steps > 4  # the expert's break phase ran (2 bricks: removals, pushes, phase)
