@@ -93,30 +93,30 @@ def vehicle_scene() -> Scene:
     b.put("brick_1x6", BODY, -110, 96, 0, 1)
     b.put("brick_1x6", GLASS, 30, 96, 0, 1)
     # Fenders on the hood (RC wing parts).
-    b.put("wing_2x3_right", BODY, 90, 80, 40)
-    b.put("wing_2x3_right", BODY, 90, 80, -40, 2)
+    b.put("wing_2x3_right", BODY, 90, 80, 40, 1)
+    b.put("wing_2x3_right", BODY, 90, 80, -40, 3)
     # Front: a bracket on the hood with a grille on its side studs and two headlights on the grille.
-    front = b.put("bracket_1x2_1x4", TRIM, 150, 80, 0, 1)
+    front = b.put("bracket_1x2_1x4", TRIM, 150, 80, 0, 3)
     grille = b.mate("plate_1x4", TRIM, front, 2, roll=1)
     for s in (0, 3):
         b.mate("plate_1x1", LIGHT, grille, s)
     # Rear: the same, turned to face -x, with a tail panel and two clip lights.
-    rear = b.put("bracket_1x2_1x4", TRIM, -150, 80, 0, 3)
+    rear = b.put("bracket_1x2_1x4", TRIM, -150, 80, 0, 1)
     panel = b.mate("plate_1x4", TRIM, rear, 2, roll=1)
     for s in (0, 3):
-        b.mate("plate_1x1_clip", TAIL, panel, s)
+        b.mate("plate_1x1_clip", TAIL, panel, s, roll=2)
     # Spoiler on the rear wall (RC wing 3x6).
-    b.put("wing_3x6_right", BODY, -130, 104, 0, 1)
+    b.put("wing_3x6_right", BODY, -130, 104, 0, 2)
     # Layer 6, y 96..104: roof over walls and windscreen.
     b.put("plate_4x6", BODY, -60, 104, 0, 1)
     b.put("plate_2x6", BODY, 0, 104, 0, 1)
     b.put("plate_1x6", BODY, 30, 104, 0, 1)
     # Layer 7: roof trim, side wings and a light bar on a cut plate.
     b.put("plate_2x6", TRIM, -40, 112, 0)
-    b.put("wing_2x4_left", TRIM, -60, 112, 40)
-    b.put("wing_2x4_left", TRIM, -60, 112, -40, 2)
-    b.put("plate_3x3_cut", TRIM, -10, 120, 10)
-    b.put("plate_1x1_clip", LIGHT, -30, 128, 30)
+    b.put("wing_2x4_left", TRIM, -60, 112, 40, 1)
+    b.put("wing_2x4_left", TRIM, -60, 112, -40, 3)
+    b.put("plate_3x3_cut", TRIM, -10, 120, 10, 2)
+    b.put("plate_1x1_clip", LIGHT, -30, 128, 30, 2)
     b.put("plate_2x2", TRIM, 20, 112, -40)
     scene = b.scene
     if len(scene) != VEHICLE_BRICKS:
