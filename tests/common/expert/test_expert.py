@@ -16,6 +16,7 @@ from common.metrics.scores import score
 from common.rollout.episode import rollout, run_episode
 from common.rollout.policy import ExpertPolicy, Mixture, RandomPolicy
 from common.scene import edits
+from tests.fakes import FakeRenderer
 
 pytestmark = pytest.mark.egl
 
@@ -177,10 +178,10 @@ def test_labels_are_deterministic_for_a_seed() -> None:
 
 def test_with_random_steps_the_expert_recovers_or_gives_up_cleanly() -> None:
     """A quarter of random steps: some episodes are still rebuilt exactly, some after a random edit."""
-    env = BreakAndMakeEnv(dataset="rc-4", split="test")
+    env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-4", split="test")  # the real snap maps
     mixture = Mixture(0.75, RandomPolicy(env.action_space))
     solved = recovered = gave_up = 0
-    for index in range(12):
+    for index in range(40):
         steps = list(run_episode(env, mixture, seed=index, index=index))
         last = steps[-1]
         assert last.last and not any(s.last for s in steps[:-1])
@@ -200,5 +201,5 @@ def test_with_random_steps_the_expert_recovers_or_gives_up_cleanly() -> None:
         if last.gave_up:
             gave_up += 1
             assert not Expert().label(ExpertState.from_env(env), np.random.default_rng(0)).valid
-    assert solved >= 3 and recovered >= 1 and gave_up >= 1
+    assert solved >= 5 and recovered >= 1 and gave_up >= 10, (solved, recovered, gave_up)
     env.close()
