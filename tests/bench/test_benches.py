@@ -14,6 +14,7 @@ CONTRACTS = {
     "env_step": {"rc8_valid_steps_per_s", "rc8_random_steps_per_s"},
     "expert": {"rc8_label_ms", "rcv_label_ms"},
     "metrics": {"rcv_metrics_ms"},
+    "learner": {"tiny_train_samples_per_s", "paper_train_samples_per_s_cpu", "tiny_act_ms", "paper_act_ms"},
     "expert_solve": {
         "rc2_success",
         "rc4_success",
