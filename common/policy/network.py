@@ -155,7 +155,7 @@ class DenseDecoder(nn.Module):
 class InstructioNet(nn.Module):
     """The policy network (paper section 3.3).
 
-    Tokens: the current and the top instruction image cut into 16x16 patches (one linear embedding,
+    Tokens: the current and the top instruction image cut into 16x16 patches (one shared embedding,
     learned positions), a decoder token, a phase token and, with `recolor`, a (from, to) colour pair.
     A pre-LN ViT encodes them. Heads on the decoder token decode mode, then rotation, translation,
     shape, colour and button; each adds an embedding of its value (gated to the modes that read it)

@@ -101,3 +101,13 @@ def test_argmax_draws_nothing_and_restores_the_training_mode(
     assert rng.bit_generator.state == state
     assert model.training
     assert LearnedPolicy(model, sample=False).act([], rng) == []
+
+
+def test_selective_modification_reads_the_recolor_pair() -> None:
+    env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2", selective_modification=True)
+    torch.manual_seed(0)
+    model = InstructioNet(preset("tiny", recolor=True, num_colors=len(env.colors)))
+    steps = list(run_episode(env, LearnedPolicy(model, sample=True), seed=1, index=1, label=False))
+    env.close()
+    assert "recolor" in steps[0].observation
+    assert all(s.info["code"] != Code.BAD_ACTION for s in steps)
