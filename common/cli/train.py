@@ -35,6 +35,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     train.add_argument("--seed", type=at_least(0), default=None, help="override the preset's seed")
     train.add_argument("--envs", type=at_least(1), default=None, help="override the number of env copies")
+    train.add_argument(
+        "--threads",
+        type=at_least(1),
+        default=None,
+        help="torch threads (default: torch's; match the free cores)",
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
 
@@ -63,6 +69,10 @@ def _train(args: argparse.Namespace) -> int:
     from common.train.config import train_preset
     from common.train.loop import Trainer
 
+    if args.threads is not None:
+        import torch
+
+        torch.set_num_threads(args.threads)
     overrides = {k: v for k, v in (("seed", args.seed), ("envs", args.envs)) if v is not None}
     config = train_preset(args.preset, **overrides)
     trainer = Trainer(config, args.out, device=args.device)
