@@ -1,0 +1,50 @@
+"""Learning within CI: minutes of Algorithm 2 on RC-2 beat the untrained policy on held-out episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from common.env.break_and_make import BreakAndMakeEnv
+from common.policy.batch import collate
+from common.policy.losses import compute_loss
+from common.rollout.episode import run_episode
+from common.rollout.policy import ExpertPolicy
+from common.train.config import train_preset
+from common.train.loop import Trainer
+from tests.fakes import FakeRenderer
+
+pytestmark = pytest.mark.slow
+
+
+def _held_out(trainer: Trainer) -> dict[str, float]:
+    """Loss and accuracy per head on every state of expert episodes on test scenes 0..9."""
+    env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2", split="test")
+    items = [
+        (step.observation, step.expert)
+        for index in range(10)
+        for step in run_episode(env, ExpertPolicy(), seed=index, index=index)
+    ]
+    env.close()
+    batch = collate(items, trainer.policy_config)
+    trainer.model.eval()
+    with torch.no_grad():
+        return compute_loss(trainer.model, batch).metrics()
+
+
+def test_a_few_minutes_of_training_beat_the_untrained_policy(tmp_path: Path) -> None:
+    torch.set_num_threads(1)
+    config = train_preset(
+        "rc2-cpu", envs=4, steps_per_epoch=128, samples_per_epoch=1024, batch_size=32, replay_size=4096
+    )
+    trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
+    before = _held_out(trainer)
+    trainer.run(frames=512, progress=False)
+    after = _held_out(trainer)
+    trainer.close()
+    assert after["loss"] < 0.6 * before["loss"], (before["loss"], after["loss"])
+    # Held-out agreement with the expert's mode: about 1 in 7 untrained, 2.7 times that after 512 frames.
+    assert after["accuracy/mode"] >= max(2 * before["accuracy/mode"], before["accuracy/mode"] + 0.15)
+    assert after["accuracy/shape"] > before["accuracy/shape"]
