@@ -379,7 +379,7 @@ def _stickouts(b: _Builder, palette: Sequence[int], targets: Sequence[tuple[np.n
     clip = shape_by_name("plate_1x1_clip")
     tops = []
     for frame, side in targets:
-        iid = b.mate(clip, color, _anti_stud("plate_1x1_clip"), frame, ((0.0, 0.0, 1.0), (side, 0.0, 0.0)))
+        iid = b.mate(clip, color, _anti_stud("plate_1x1_clip"), frame, ((0.0, 0.0, -1.0), (side, 0.0, 0.0)))
         tops.append(b.world_frame(iid, _top_studs(b, iid)[0]))
     _doodads(b, tops)
 
@@ -485,8 +485,9 @@ def _lower_wings(b: _Builder, palette: Sequence[int], body: _Body, body_color: i
         left = b.add("wing_3x8_right", color, _pose((body.x1 + overlap - 4) * STUD_PITCH, y, z, rot_y(1)))
         right = b.add("wing_3x8_left", color, _pose((body.x2 - overlap + 4) * STUD_PITCH, y, z, rot_y(-1)))
     else:
-        left = b.add("plate_3x3_cut", color, _pose((body.x1 - 0.5) * STUD_PITCH, y, z, rot_y(2)))
-        right = b.add("plate_3x3_cut", color, _pose((body.x2 + 0.5) * STUD_PITCH, y, z, rot_y(1)))
+        # 2450's cut corner is at LDraw +X/-Z (our -X/-Z): turn it so each cut faces out and forward.
+        left = b.add("plate_3x3_cut", color, _pose((body.x1 - 0.5) * STUD_PITCH, y, z))
+        right = b.add("plate_3x3_cut", color, _pose((body.x2 + 0.5) * STUD_PITCH, y, z, rot_y(3)))
     ornament = b.choose(("none", "doodad", "stickout", "stickup"))
     targets = [(_outer_stud(b, left, -1), -1), (_outer_stud(b, right, 1), 1)]
     with b.optional():
@@ -587,8 +588,8 @@ def _tail(b: _Builder, palette: Sequence[int], z2: int, k: int) -> None:
     b.add("plate_2x4", color, _pose(0.0, top + PLATE_HEIGHT, z))
     y = top + 2 * PLATE_HEIGHT
     if style == "cut":
-        b.add("plate_3x3_cut", color, _pose(-50.0, y, z + 10.0, rot_y(2)))
-        b.add("plate_3x3_cut", color, _pose(50.0, y, z + 10.0, rot_y(1)))
+        b.add("plate_3x3_cut", color, _pose(-50.0, y, z + 10.0))
+        b.add("plate_3x3_cut", color, _pose(50.0, y, z + 10.0, rot_y(3)))
     else:
         b.add("plate_1x2_jet", color, _pose(-30.0, y, z, rot_y(2)))
         b.add("plate_1x2_jet", color, _pose(30.0, y, z))

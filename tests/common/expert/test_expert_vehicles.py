@@ -42,7 +42,7 @@ def _snap_at(env: BreakAndMakeEnv, pixel: np.ndarray, stud: bool) -> tuple[int, 
     return instance, snap
 
 
-@pytest.mark.parametrize("index", [0, 1, 4, 5])
+@pytest.mark.parametrize("index", [0, 1, 3, 6])
 def test_expert_alone_rebuilds_vehicles_exactly(env: BreakAndMakeEnv, index: int) -> None:
     episode = rollout(env, ExpertPolicy(), seed=index, index=index)
     assert episode.solved, (index, episode)
@@ -52,9 +52,9 @@ def test_expert_alone_rebuilds_vehicles_exactly(env: BreakAndMakeEnv, index: int
 def test_far_wheel_is_rebuilt_by_proxy_lift_and_translate_plan_with_correct_masks(
     env: BreakAndMakeEnv,
 ) -> None:
-    """Scene 4: a far wheel pin is hidden behind the chassis; every such label's masks are all correct."""
-    rng = np.random.default_rng([0, 4])
-    env.reset(seed=0, options={"index": 4})
+    """Scene 2: a far wheel pin is hidden behind the chassis; every such label's masks are all correct."""
+    rng = np.random.default_rng([0, 2])
+    env.reset(seed=0, options={"index": 2})
     seen: dict[str, ExpertLabel] = {}
     terminated = False
     while not terminated:
