@@ -1,10 +1,12 @@
-"""Shared test doubles: a renderer without EGL, built on the numpy snap-map rasteriser."""
+"""Shared test doubles and scenes: a renderer without EGL (the numpy snap-map rasteriser), a small tower."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from common.bricks.catalog import shape_by_name
 from common.bricks.colors import color
+from common.bricks.rotations import transform
 from common.render.camera import Camera
 from common.render.meshes import BACKGROUND_RGB, instance_geometry
 from common.render.protocol import RenderOutput
@@ -68,3 +70,12 @@ def _frozen(image: np.ndarray, pos: np.ndarray, neg: np.ndarray) -> RenderOutput
     for array in (image, pos, neg):
         array.setflags(write=False)
     return RenderOutput(image, pos, neg)
+
+
+def tower() -> Scene:
+    """A red 2x4 brick with a blue 2x4 brick stacked on it (ids 1 and 2)."""
+    scene = Scene()
+    brick = shape_by_name("brick_2x4")
+    scene.add(brick, 4, np.eye(4))
+    scene.add(brick, 1, transform(translation=np.array([0.0, 24.0, 0.0])))
+    return scene

@@ -7,25 +7,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from common.bricks.catalog import shape_by_name
-from common.bricks.rotations import transform
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.spaces import Code, Mode, blank_action
 from common.errors import EnvOptionError, EnvUsageError
 from common.scene.scene import Scene
-from tests.fakes import FakeRenderer
+from tests.fakes import FakeRenderer, tower
 
 
 def _env(**options: Any) -> BreakAndMakeEnv:
     return BreakAndMakeEnv(renderer=FakeRenderer(), **{"dataset": "rc-2", "snap_maps": True, **options})
-
-
-def _tower() -> Scene:
-    scene = Scene()
-    brick = shape_by_name("brick_2x4")
-    scene.add(brick, 4, np.eye(4))
-    scene.add(brick, 1, transform(translation=np.array([0.0, 24.0, 0.0])))
-    return scene
 
 
 def _top_click(obs: dict[str, Any]) -> np.ndarray:
@@ -64,7 +54,7 @@ def _top_click(obs: dict[str, Any]) -> np.ndarray:
 )
 def test_malformed_actions_are_bad_action_and_change_nothing(action: Any, words: str) -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     before, stack = env.scene.assembly(), len(env.stack)
     _, reward, terminated, truncated, info = env.step(action)
     assert info["code"] == Code.BAD_ACTION and not info["ok"]
@@ -76,7 +66,7 @@ def test_malformed_actions_are_bad_action_and_change_nothing(action: Any, words:
 
 def test_well_formed_numpy_fields_are_accepted() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     action = blank_action(Mode.DISASSEMBLE, button=np.int64(0), click=_top_click(obs))
     action["mode"] = np.array(int(Mode.DISASSEMBLE))  # a 0-d array, as some samplers give
     _, _, _, _, info = env.step(action)
@@ -86,7 +76,7 @@ def test_well_formed_numpy_fields_are_accepted() -> None:
 
 def test_a_click_on_the_background_inside_the_image_is_no_snap() -> None:
     env = _env()
-    env.reset(options={"scene": _tower()})
+    env.reset(options={"scene": tower()})
     _, _, _, _, info = env.step(blank_action(Mode.DISASSEMBLE, click=np.array([0, 0])))
     assert info["code"] == Code.NO_SNAP
     env.close()

@@ -11,26 +11,16 @@ from gymnasium.utils.env_checker import check_env
 
 import common.env  # noqa: F401  (registers the env id)
 from common.bricks.catalog import shape_by_name
-from common.bricks.rotations import transform
 from common.env.break_and_make import BreakAndMakeEnv
 from common.env.cursor import snap_pixels
 from common.env.spaces import Mode, Phase, blank_action, translation, translation_index
-from common.scene.scene import Scene
+from tests.fakes import tower
 
 pytestmark = pytest.mark.egl
 
 
 def _env(**options: Any) -> BreakAndMakeEnv:
     return BreakAndMakeEnv(**{"snap_maps": True, "assemblies": True, **options})
-
-
-def _tower() -> Scene:
-    """A red 2x4 brick with a blue 2x4 brick stacked on it (ids 1 and 2)."""
-    scene = Scene()
-    brick = shape_by_name("brick_2x4")
-    scene.add(brick, 4, np.eye(4))
-    scene.add(brick, 1, transform(translation=np.array([0.0, 24.0, 0.0])))
-    return scene
 
 
 def _pixel(
@@ -130,7 +120,7 @@ def test_malformed_actions_fail_cleanly_and_change_nothing(action: dict[str, Any
 
 def test_disassemble_blocked_by_a_brick_on_top_changes_nothing() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     snap, pixel = _pixel(obs, 1, stud=False)  # the bottom brick's anti-stud: it would slide up
     before = env.scene.assembly()
     obs2, _, _, _, info = env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))
@@ -142,7 +132,7 @@ def test_disassemble_blocked_by_a_brick_on_top_changes_nothing() -> None:
 
 def test_disassemble_the_top_brick_succeeds() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     _, pixel = _pixel(obs, 2, stud=False)
     obs2, _, _, _, info = env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))
     assert info["ok"], info["reason"]
@@ -153,15 +143,15 @@ def test_disassemble_the_top_brick_succeeds() -> None:
 
 def test_click_on_background_fails() -> None:
     env = _env()
-    env.reset(options={"scene": _tower()})
+    env.reset(options={"scene": tower()})
     _, _, _, _, info = env.step(blank_action(Mode.DISASSEMBLE, click=np.array([0, 0])))
     assert not info["ok"] and info["code"] == "no_snap"
     env.close()
 
 
-def test_insert_then_assemble_onto_the_tower() -> None:
+def test_insert_then_assemble_onto_thetower() -> None:
     env = _env()
-    env.reset(options={"scene": _tower()})
+    env.reset(options={"scene": tower()})
     plate = shape_by_name("plate_2x2")
     obs, _, _, _, info = env.step(blank_action(Mode.INSERT, shape=plate.class_id, color=2))
     assert info["ok"], info["reason"]
@@ -179,7 +169,7 @@ def test_insert_then_assemble_onto_the_tower() -> None:
 
 def test_assemble_release_on_background_lifts_the_brick() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     _, click = _pixel(obs, 2, stud=False)
     _, _, _, _, info = env.step(blank_action(Mode.ASSEMBLE, button=0, click=click, release=np.array([0, 0])))
     assert info["ok"], info["reason"]
@@ -189,7 +179,7 @@ def test_assemble_release_on_background_lifts_the_brick() -> None:
 
 def test_rotate_turns_the_top_brick_about_its_snap() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     _, pixel = _pixel(obs, 2, stud=False)
     before = env.scene[2].pose.copy()
     for rotation in range(1, 24):
@@ -205,7 +195,7 @@ def test_rotate_turns_the_top_brick_about_its_snap() -> None:
 
 def test_rotate_identity_is_rejected() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     _, pixel = _pixel(obs, 2, stud=False)
     _, _, _, _, info = env.step(blank_action(Mode.ROTATE, button=0, click=pixel, rotation=0))
     assert not info["ok"] and info["code"] == "bad_action"
@@ -214,7 +204,7 @@ def test_rotate_identity_is_rejected() -> None:
 
 def test_translate_moves_along_the_camera_aligned_axis() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     _, pixel = _pixel(obs, 2, stud=False)
     frame = env.camera.axis_frame()
     before = env.scene[2].pose[:3, 3].copy()
@@ -227,7 +217,7 @@ def test_translate_moves_along_the_camera_aligned_axis() -> None:
 
 def test_translate_into_a_brick_fails() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     _, pixel = _pixel(obs, 2, stud=False)
     down = translation_index(1, -8.0)
     _, _, _, _, info = env.step(blank_action(Mode.TRANSLATE, button=0, click=pixel, translation=down))
@@ -244,7 +234,7 @@ def test_translation_indices_round_trip() -> None:
 
 def test_push_pop_and_phase_semantics() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     assert len(env.stack) == 1
     np.testing.assert_array_equal(obs["target_image"], obs["image"])  # the stack starts with the model
     _, pixel = _pixel(obs, 2, stud=False)
@@ -272,7 +262,7 @@ def test_push_pop_and_phase_semantics() -> None:
 
 def test_make_phase_rewards_sum_to_one_for_a_perfect_rebuild() -> None:
     env = _env()
-    obs, _ = env.reset(options={"scene": _tower()})
+    obs, _ = env.reset(options={"scene": tower()})
     _, pixel = _pixel(obs, 2, stud=False)
     rewards = [env.step(blank_action(Mode.DISASSEMBLE, button=0, click=pixel))[1]]
     obs, _, _, _, _ = env.step(blank_action(Mode.PUSH))
