@@ -1,0 +1,1 @@
+"""The replay service: a durable, de-duplicating, rate-limited FIFO of transitions over the bus."""
