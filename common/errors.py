@@ -46,3 +46,11 @@ class EnvOptionError(InstructioNetError, ValueError):
 
 class PolicyError(InstructioNetError, ValueError):
     """An unknown policy preset, an invalid policy config, or inputs the policy model cannot take."""
+
+
+class WireError(InstructioNetError, ValueError):
+    """A bus message that cannot be encoded or decoded; `reason` is one of `common.wire.codec.REASONS`."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {message}")

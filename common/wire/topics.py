@@ -1,0 +1,93 @@
+"""Every key expression the services use, built here only, under inet/<run>/... (docs/wire.md)."""
+
+from __future__ import annotations
+
+ROOT = "inet"
+
+_FORBIDDEN = frozenset("*$/#?")
+
+
+def name(kind: str, value: str) -> str:
+    """`value` as one key chunk: non-empty, printable, no spaces and none of * $ / # ?.
+
+    Raises:
+        ValueError: naming `kind` (e.g. "run") and what is wrong with `value`.
+    """
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"a {kind} name must be a non-empty string, got {value!r}")
+    bad = sorted({c for c in value if c in _FORBIDDEN or not c.isprintable() or c.isspace()})
+    if bad:
+        raise ValueError(f"{kind} name {value!r} may not contain {' '.join(repr(c) for c in bad)}")
+    return value
+
+
+def _key(run: str, *chunks: str) -> str:
+    return "/".join((ROOT, name("run", run), *chunks))
+
+
+def transitions(run: str) -> str:
+    """Actors publish TransitionBatch here (reliable); the replay subscribes."""
+    return _key(run, "transitions")
+
+
+def acks(run: str, actor_run_id: str) -> str:
+    """The replay publishes each Ack to the actor that sent the batch (reliable)."""
+    return _key(run, "acks", name("actor_run_id", actor_run_id))
+
+
+def weights(run: str) -> str:
+    """The learner publishes each new Weights here (reliable)."""
+    return _key(run, "weights", "data")
+
+
+def weights_announce(run: str) -> str:
+    """The learner publishes a WeightsAnnouncement per new version (reliable, small)."""
+    return _key(run, "weights", "announce")
+
+
+def weights_latest(run: str) -> str:
+    """Queryable (the learner): answers any payload with the newest Weights."""
+    return _key(run, "weights", "latest")
+
+
+def sample(run: str) -> str:
+    """Queryable (the replay): answers a SampleRequest with a SampleBatch."""
+    return _key(run, "replay", "sample")
+
+
+def eval_reports(run: str) -> str:
+    """The evaluator publishes an EvalReport per policy version evaluated (reliable)."""
+    return _key(run, "eval", "reports")
+
+
+def status(run: str, role: str, instance: str) -> str:
+    """A service's Heartbeat (telemetry: may drop)."""
+    return _key(run, "status", name("role", role), name("instance", instance))
+
+
+def status_all(run: str) -> str:
+    """Matches every service's status key of the run."""
+    return _key(run, "status", "**")
+
+
+def liveliness(run: str, role: str, instance: str) -> str:
+    """A service's liveliness token: present while its session is open."""
+    return _key(run, "alive", name("role", role), name("instance", instance))
+
+
+def liveliness_all(run: str, role: str | None = None) -> str:
+    """Matches the liveliness tokens of the run (of one role, if given)."""
+    return _key(run, "alive", "**") if role is None else _key(run, "alive", name("role", role), "*")
+
+
+def parse_liveliness(run: str, key: str) -> tuple[str, str]:
+    """(role, instance) of a liveliness key of `run`.
+
+    Raises:
+        ValueError: `key` is not a liveliness key of `run`.
+    """
+    prefix = _key(run, "alive") + "/"
+    parts = key[len(prefix) :].split("/") if key.startswith(prefix) else []
+    if len(parts) != 2 or not all(parts):
+        raise ValueError(f"{key!r} is not a liveliness key of run {run!r}")
+    return parts[0], parts[1]
