@@ -54,3 +54,7 @@ class WireError(InstructioNetError, ValueError):
     def __init__(self, reason: str, message: str) -> None:
         self.reason = reason
         super().__init__(f"{reason}: {message}")
+
+
+class EpisodeLogError(InstructioNetError, ValueError):
+    """A missing, corrupt, truncated or foreign MCAP episode log, or an episode it does not hold."""
