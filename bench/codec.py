@@ -1,0 +1,75 @@
+"""Wire codec speed: a 64-transition batch of rendered RC-4 steps and a policy's weights, both ways."""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from bench.common import parse_args, pin_cores, report, time_repeats
+from common.env.break_and_make import BreakAndMakeEnv
+from common.policy.config import preset
+from common.policy.network import InstructioNet
+from common.rollout.episode import Step, run_episode
+from common.rollout.policy import ExpertPolicy
+from common.wire import codec
+from common.wire.convert import batch_from_steps, training_pairs
+from common.wire.messages import TransitionBatch, Weights
+
+BATCH = 64
+MB = 1e6
+
+
+def rendered_steps(count: int) -> list[Step]:
+    """`count` expert steps of RC-4 test episodes, rendered (EGL), with selective modification."""
+    env = BreakAndMakeEnv(dataset="rc-4", split="test", selective_modification=True)
+    steps: list[Step] = []
+    seed = 0
+    while len(steps) < count:
+        steps += run_episode(env, ExpertPolicy(), seed=seed, index=seed, episode_id=seed)
+        seed += 1
+    env.close()
+    return steps[:count]
+
+
+def rate(fn: Callable[[], object], units: float, repeats: int) -> float:
+    """Median units per second of fn()."""
+    return units / statistics.median(time_repeats(lambda _: fn(), repeats))
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Measure and print the figures, then the JSON line."""
+    args = parse_args(__doc__ or "", argv)
+    print(pin_cores(args.cores))
+    repeats = 20 if args.quick else 200
+    batch = batch_from_steps("bench", 0, rendered_steps(BATCH))
+    data = codec.encode(batch)
+    raw = BATCH * 2 * int(np.prod(batch.transitions[0].image_shape))
+    print(f"{BATCH} transitions: {len(data) / 1024:.0f} KiB on the wire ({raw / 1024:.0f} KiB of raw images)")
+    decoded = codec.decode(data, TransitionBatch)
+    model = InstructioNet(preset("small"))
+    weights = Weights("bench", 1, "small", {k: v.numpy() for k, v in model.state_dict().items()})
+    weights_data = codec.encode(weights)
+    print(f"weights (small preset): {len(weights_data) / MB:.1f} MB")
+    figures = {
+        "batch_bytes": float(len(data)),
+        "batch_encode_mb_per_s": rate(lambda: codec.encode(batch), len(data) / MB, repeats),
+        "batch_decode_mb_per_s": rate(lambda: codec.decode(data, TransitionBatch), len(data) / MB, repeats),
+        "batch_to_pairs_transitions_per_s": rate(lambda: training_pairs(decoded), BATCH, repeats),
+        "weights_encode_mb_per_s": rate(
+            lambda: codec.encode(weights), len(weights_data) / MB, max(5, repeats // 10)
+        ),
+        "weights_decode_mb_per_s": rate(
+            lambda: codec.decode(weights_data, Weights), len(weights_data) / MB, max(5, repeats // 10)
+        ),
+    }
+    for name, value in figures.items():
+        print(f"{name}: {value:,.1f}")
+    units = {name: "MB/s" for name in figures if name.endswith("_mb_per_s")}
+    units |= {"batch_bytes": "B", "batch_to_pairs_transitions_per_s": "transitions/s"}
+    report("codec", figures, units)
+
+
+if __name__ == "__main__":
+    main()
