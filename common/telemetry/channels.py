@@ -44,14 +44,20 @@ ACTION_SCHEMA: dict[str, Any] = {
 }
 
 
-def _object(title: str, description: str, properties: dict[str, Any]) -> dict[str, Any]:
-    """A JSON schema of an object whose every message names its episode."""
+def _object(
+    title: str, description: str, properties: dict[str, Any], optional: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """A JSON schema of an object whose every message names its episode.
+
+    Foxglove's JSON schema reader takes one plain type per field (no ["object", "null"] unions), so
+    a field that may have no value is left out of the message instead, and listed in `optional`.
+    """
     return {
         "title": title,
         "description": description,
         "type": "object",
         "properties": {"episode": _INT, **properties},
-        "required": ["episode", *properties],
+        "required": ["episode", *(name for name in properties if name not in optional)],
     }
 
 
@@ -106,14 +112,17 @@ LABEL = ChannelSpec(
     "instructionet.ExpertLabel",
     _object(
         "instructionet.ExpertLabel",
-        "The expert's label of the step's state (the supervision), or null when the rollout did not label.",
+        "The expert's label of the step's state (the supervision); no label when the rollout did not label.",
         {
             "step": _INT,
+            "labelled": _BOOL,
             "label": {
-                "type": ["object", "null"],
+                "type": "object",
                 "properties": {"valid": _BOOL, "kind": _STR, "action": ACTION_SCHEMA, "reason": _STR},
+                "required": ["valid", "kind", "action", "reason"],
             },
         },
+        optional=("label",),
     ),
 )
 STEP = ChannelSpec(
@@ -131,7 +140,7 @@ STEP = ChannelSpec(
             "ok": _BOOL,
             "code": _STR,
             "reason": _STR,
-            "mode": {"type": ["string", "null"]},
+            "mode": {**_STR, "description": "the action's mode, empty when the action was malformed"},
             "phase": _INT,
             "stack_size": _INT,
             "policy_version": _INT,

@@ -49,10 +49,8 @@ def decode_action(fields: Mapping[str, Any]) -> dict[str, Any]:
     return action
 
 
-def encode_label(label: ExpertLabel | None) -> dict[str, Any] | None:
+def encode_label(label: ExpertLabel) -> dict[str, Any]:
     """valid, kind, action and reason of an expert label (not its masks: the expert recomputes them)."""
-    if label is None:
-        return None
     return {
         "valid": bool(label.valid),
         "kind": label.kind,

@@ -201,7 +201,7 @@ class EpisodeLogReader:
                     index=action["step"],
                     action=decode_action(action["action"]),
                     name=action["name"],
-                    label=_label(label["label"]),
+                    label=_label(label.get("label")),
                     result=result,
                 )
                 for action, label, result in zip(

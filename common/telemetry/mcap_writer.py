@@ -143,11 +143,10 @@ class EpisodeLogWriter:
                     "action": encode_action(step.action),
                 },
             )
-            self._add(
-                C.LABEL,
-                time_ns,
-                {"episode": episode_index, "step": step.index, "label": encode_label(step.expert)},
-            )
+            label: dict[str, Any] = {"episode": episode_index, "step": step.index, "labelled": False}
+            if step.expert is not None:
+                label.update(labelled=True, label=encode_label(step.expert))
+            self._add(C.LABEL, time_ns, label)
             info = step.info
             self._add(
                 C.STEP,
@@ -162,7 +161,7 @@ class EpisodeLogWriter:
                     "ok": bool(info["ok"]),
                     "code": str(info["code"]),
                     "reason": str(info["reason"]),
-                    "mode": info["mode"],
+                    "mode": info["mode"] or "",
                     "phase": int(info["phase"]),
                     "stack_size": int(info["stack_size"]),
                     "policy_version": step.policy_version,

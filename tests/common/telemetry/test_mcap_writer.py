@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import json
 from pathlib import Path
@@ -55,6 +56,65 @@ def test_channels_are_json_with_json_schemas_and_images_are_foxglove_compressed_
                      "instructionet.EpisodeScores"}  # fmt: skip
 
 
+_FOXGLOVE_TYPES = {"boolean", "string", "number", "integer", "object", "array"}
+
+
+def _foxglove_can_parse(schema: dict, where: str) -> None:
+    """What Foxglove's JSON schema reader takes (its parseJsonSchema, mcap-support).
+
+    One plain type per field, objects with properties, arrays of typed items, strings plain or base64.
+    """
+    assert schema.get("type") == "object" and isinstance(schema.get("properties"), dict), where
+    for name, field in schema["properties"].items():
+        kind = field.get("type")
+        assert kind in _FOXGLOVE_TYPES, f"{where}.{name}: type {kind!r}"
+        if kind == "object":
+            _foxglove_can_parse(field, f"{where}.{name}")
+        elif kind == "array":
+            assert field["items"]["type"] in _FOXGLOVE_TYPES - {"array"}, f"{where}.{name}"
+        elif kind == "string":
+            assert field.get("contentEncoding") in (None, "base64"), f"{where}.{name}"
+
+
+_PYTHON_TYPES = {
+    "boolean": bool,
+    "string": str,
+    "number": (int, float),
+    "integer": int,
+    "object": dict,
+    "array": list,
+}
+
+
+def _conforms(value: object, schema: dict, where: str) -> None:
+    """The message has the schema's types and required fields (bool is not an integer here)."""
+    kind = schema["type"]
+    assert isinstance(value, _PYTHON_TYPES[kind]), f"{where}: {value!r} is not {kind}"
+    assert not (isinstance(value, bool) and kind in ("integer", "number")), where
+    if kind == "object":
+        assert isinstance(value, dict)
+        assert set(schema.get("required", ())) <= set(value), f"{where}: missing {schema.get('required')}"
+        for name, field in schema.get("properties", {}).items():
+            if name in value:
+                _conforms(value[name], field, f"{where}.{name}")
+    elif kind == "array":
+        assert isinstance(value, list)
+        for i, item in enumerate(value):
+            _conforms(item, schema["items"], f"{where}[{i}]")
+
+
+@pytest.mark.parametrize("spec", C.CHANNELS, ids=lambda spec: spec.topic)
+def test_every_schema_is_one_foxglove_reads(spec: C.ChannelSpec) -> None:
+    _foxglove_can_parse(spec.schema, spec.topic)
+
+
+@pytest.mark.parametrize("log", ["expert_log", "mixed_log"])
+def test_every_message_conforms_to_its_schema(log: str, request: pytest.FixtureRequest) -> None:
+    schemas = {spec.topic: spec.schema for spec in C.CHANNELS}
+    for topic, _, message in _messages(request.getfixturevalue(log)):
+        _conforms(message, schemas[topic], topic)
+
+
 def test_images_are_png_in_base64_stamped_with_the_synthetic_clock(expert_log: Path) -> None:
     images = [(t, m) for topic, t, m in _messages(expert_log) if topic == "/observation"]
     first_episode = [(t, m) for t, m in images if t < C.EPISODE_GAP_NS]
@@ -77,6 +137,7 @@ def test_every_step_has_its_action_label_and_result_and_every_episode_its_scores
         assert scores["terminated"] and scores["f1a"] == 1.0 and scores["aed"] == 0.0
     action = by_topic["/action"][0]
     assert action["name"] == "disassemble" and len(action["action"]["click"]) == 2
+    assert by_topic["/expert"][0]["labelled"]
     label = by_topic["/expert"][0]["label"]
     assert label["valid"] and label["kind"] == "disassemble" and label["action"] == action["action"]
     assert by_topic["/step"][0]["code"] == "ok" and by_topic["/step"][-1]["terminated"]
@@ -156,3 +217,13 @@ def test_bad_episodes_are_refused(tmp_path: Path) -> None:
             writer.write_episode(
                 steps, episode_index=1, seed=0, scene_index=0, dataset="rc-2", env_options={"colour": 1}
             )
+
+
+def test_an_unlabelled_step_has_no_label_field(tmp_path: Path) -> None:
+    steps = _expert_steps()
+    path = tmp_path / "run.mcap"
+    with EpisodeLogWriter(path) as writer:
+        unlabelled = [dataclasses.replace(step, expert=None) for step in steps]
+        writer.write_episode(unlabelled, episode_index=0, seed=0, scene_index=0, dataset="rc-2")
+    labels = [m for topic, _, m in _messages(path) if topic == "/expert"]
+    assert labels == [{"episode": 0, "step": i, "labelled": False} for i in range(len(steps))]
