@@ -15,7 +15,8 @@ from common.rollout.episode import EpisodeRun
 from common.rollout.policy import Mixture, RandomPolicy
 from common.telemetry import channels as C
 from common.telemetry.mcap_reader import EpisodeLogReader
-from common.telemetry.mcap_writer import EpisodeLogWriter
+from common.telemetry.mcap_writer import EpisodeLogWriter, log_episodes
+from common.telemetry.replay import replay_episodes
 from tests.fakes import FakeRenderer
 
 
@@ -61,22 +62,24 @@ def test_actions_labels_images_and_scores_read_back_exactly(tmp_path: Path) -> N
         np.testing.assert_array_equal(got, want["target_image"])
 
 
-def test_an_unlabelled_episode_reads_back_with_null_labels(tmp_path: Path) -> None:
-    env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2", split="test", max_steps=5)
-    policy = RandomPolicy(env.action_space)
-    run = EpisodeRun(env, seed=0, index=0, label=False)
-    steps = []
-    while not run.ended:
-        (action,) = policy.act([run.input()], run.rng)
-        steps.append(run.advance(action, 0))
-    path = tmp_path / "run.mcap"
-    with EpisodeLogWriter(path) as writer:
-        writer.write_episode(
-            steps, episode_index=0, seed=0, scene_index=0, dataset="rc-2", env_options={"max_steps": 5}
-        )
-    episode = EpisodeLogReader(path).read(0, images=False)
-    assert [s.label for s in episode.steps] == [None] * len(steps)
-    assert episode.observations == () and episode.entry.env["max_steps"] == 5
+def test_an_unlabelled_evaluation_reads_back_without_labels_and_replays(tmp_path: Path) -> None:
+    space = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2").action_space
+    path = log_episodes(
+        tmp_path / "eval.mcap",
+        RandomPolicy(space),
+        dataset="rc-2",
+        episodes=2,
+        env_options={"max_steps": 5},
+        renderer=FakeRenderer(),
+        label=False,
+        stop_on_give_up=False,
+    )
+    log = EpisodeLogReader(path)
+    episodes = [log.read(e.episode_index, images=False) for e in log.episodes]
+    assert all(1 <= len(e.steps) <= 5 and e.entry.ending != "gave up" for e in episodes)  # no expert ran
+    assert {s.label is None for e in episodes for s in e.steps} == {True}
+    assert episodes[0].observations == () and episodes[0].entry.env["max_steps"] == 5
+    assert all(r.reproduced for r in replay_episodes(episodes, renderer=FakeRenderer()))
 
 
 def test_listing_reads_the_metadata(mixed_log: Path) -> None:
