@@ -72,6 +72,7 @@ class EpisodeLogWriter:
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="instructionet")
         self._channels: dict[str, int] = {}
+        self._pending: list[tuple[int, int, bytes]] = []
         for spec in C.CHANNELS:
             schema_id = self._writer.register_schema(
                 name=spec.schema_name, encoding="jsonschema", data=dumps(spec.schema)
@@ -84,14 +85,8 @@ class EpisodeLogWriter:
         )
 
     def _add(self, spec: C.ChannelSpec, time_ns: int, message: Mapping[str, Any]) -> None:
-        self._writer.add_message(
-            channel_id=self._channels[spec.topic],
-            log_time=time_ns,
-            publish_time=time_ns,
-            sequence=self._sequence,
-            data=dumps(message),
-        )
-        self._sequence += 1
+        """Encode a message of the episode being written; write_episode writes them once all encode."""
+        self._pending.append((self._channels[spec.topic], time_ns, dumps(message)))
 
     def write_episode(
         self,
@@ -129,6 +124,9 @@ class EpisodeLogWriter:
             raise ValueError("no scores: the last step carries none (the episode has not ended)")
         options = {"dataset": dataset, "split": split, **(env_options or {})}
         config = dataclasses.asdict(EnvConfig(**options))  # refuses unknown options while they can be fixed
+        # An episode that fails to encode (an action field that is not JSON) writes nothing, so the
+        # file stays whole and the next episode can still be written.
+        self._pending = []
         start = self._clock
         for step in steps:
             time_ns = start + step.index * C.STEP_NS
@@ -180,6 +178,16 @@ class EpisodeLogWriter:
         self._add(
             C.SCORES, end_ns, {"episode": episode_index, "steps": len(steps), **final.as_dict(), **ending}
         )
+        for channel_id, time_ns, data in self._pending:
+            self._writer.add_message(
+                channel_id=channel_id,
+                log_time=time_ns,
+                publish_time=time_ns,
+                sequence=self._sequence,
+                data=data,
+            )
+            self._sequence += 1
+        self._pending = []
         self._writer.add_metadata(
             C.EPISODE_RECORD,
             _metadata(

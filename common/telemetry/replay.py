@@ -39,9 +39,9 @@ def _same(a: Any, b: Any) -> bool:
 
 def _differences(recorded: dict[str, Any], replayed: dict[str, Any]) -> str:
     wrong = [
-        f"{key} {replayed[key]!r}, recorded {recorded[key]!r}"
+        f"{key} {replayed[key]!r}, recorded {recorded.get(key)!r}"
         for key in replayed
-        if not _same(recorded[key], replayed[key])
+        if not _same(recorded.get(key), replayed[key])
     ]
     return "; ".join(wrong)
 

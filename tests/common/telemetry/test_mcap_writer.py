@@ -17,6 +17,7 @@ from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy
 from common.telemetry import channels as C
+from common.telemetry.mcap_reader import EpisodeLogReader
 from common.telemetry.mcap_writer import EpisodeLogWriter
 from tests.fakes import FakeRenderer
 
@@ -227,3 +228,16 @@ def test_an_unlabelled_step_has_no_label_field(tmp_path: Path) -> None:
         writer.write_episode(unlabelled, episode_index=0, seed=0, scene_index=0, dataset="rc-2")
     labels = [m for topic, _, m in _messages(path) if topic == "/expert"]
     assert labels == [{"episode": 0, "step": i, "labelled": False} for i in range(len(steps))]
+
+
+def test_an_episode_that_cannot_be_encoded_writes_nothing(tmp_path: Path) -> None:
+    steps = _expert_steps()
+    path = tmp_path / "run.mcap"
+    with EpisodeLogWriter(path) as writer:
+        broken = [*steps[:-1], dataclasses.replace(steps[-1], action={"mode": object()})]
+        with pytest.raises(ValueError, match="cannot record action field 'mode'"):
+            writer.write_episode(broken, episode_index=0, seed=0, scene_index=0, dataset="rc-2")
+        writer.write_episode(steps, episode_index=1, seed=0, scene_index=0, dataset="rc-2")
+    log = EpisodeLogReader(path)
+    assert [e.episode_index for e in log.episodes] == [1]
+    assert len(log.read(1).steps) == len(steps)
