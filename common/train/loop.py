@@ -85,8 +85,7 @@ class Trainer:
         self.policy = LearnedPolicy(self.model, self.device, sample=True)
         self.behaviour = Mixture(config.alpha, self.policy)
         self.pool = EnvPool(self.envs, seed=config.seed)
-        size = first.config.image_size
-        self.replay = ReplayStore(config.replay_size, (size, size, 3))
+        self.replay = ReplayStore(config.replay_size)
         self.rng = np.random.default_rng([config.seed, _SAMPLING])
         self.counters = {"frames": 0, "samples": 0, "train_steps": 0, "epochs": 0, "episodes": 0}
         self._ended: list[dict[str, float]] = []
@@ -102,7 +101,7 @@ class Trainer:
         while taken < steps:
             for step in self.pool.tick(self.behaviour):
                 assert step.expert is not None  # the pool labels every state
-                self.replay.add(step.episode_id, step.observation, step.expert, step.policy_version)
+                self.replay.add(step)
                 expert_seconds += step.expert_seconds
                 taken += 1
                 if step.last:
@@ -119,8 +118,8 @@ class Trainer:
         counts: dict[str, int] = {}
         start = time.perf_counter()
         for _ in range(batches):
-            drawn = self.replay.sample(self.config.batch_size, self.rng)
-            batch = collate([(s.observation, s.label) for s in drawn], self.policy_config, self.device)
+            drawn = self.replay.sample_pairs(self.config.batch_size, self.rng)
+            batch = collate(drawn, self.policy_config, self.device)
             for name, value in self.learner.step(batch, self.counters["frames"]).items():
                 sums[name] = sums.get(name, 0.0) + value
                 counts[name] = counts.get(name, 0) + 1
