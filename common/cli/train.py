@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from common.cli.args import at_least
+
+if TYPE_CHECKING:
+    from common.rollout.episode import Step
 
 
 def _positive_minutes(text: str) -> float:
@@ -61,6 +65,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument(
         "--csv", type=Path, default=None, help="per-episode CSV (default: next to the checkpoint)"
     )
+    ev.add_argument("--mcap", type=Path, default=None, help="also log every episode to this MCAP file")
     ev.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     ev.set_defaults(func=_eval)
 
@@ -97,13 +102,34 @@ def _eval(args: argparse.Namespace) -> int:
     policy = LearnedPolicy(model, args.device, sample=args.sample, version=version)
     dataset = args.dataset or config.dataset
     episodes = args.episodes or config.eval_episodes
-    results = evaluate(
-        policy,
-        dataset=dataset,
-        episodes=episodes,
-        expert_instructions=args.expert_instructions,
-        env_options=config.env,
-    )
+    log = None
+    if args.mcap is not None:
+        from common.telemetry.mcap_writer import EpisodeLogWriter
+
+        metadata = {"policy_version": version, "checkpoint": str(args.checkpoint), "sample": args.sample}
+        log = EpisodeLogWriter(args.mcap, {**metadata, "expert_instructions": args.expert_instructions})
+
+    def logged(index: int, steps: list[Step]) -> None:
+        assert log is not None
+        log.write_episode(
+            steps, episode_index=index, seed=index, scene_index=index, dataset=dataset, env_options=config.env
+        )
+
+    try:
+        results = evaluate(
+            policy,
+            dataset=dataset,
+            episodes=episodes,
+            expert_instructions=args.expert_instructions,
+            env_options=config.env,
+            on_episode=None if log is None else logged,
+        )
+    except BaseException:
+        if log is not None:
+            log.abort()
+        raise
+    if log is not None:
+        log.close()
     folder = args.checkpoint.parent if args.checkpoint.suffix == ".pt" else args.checkpoint
     csv_path = args.csv or folder / f"eval-{dataset}-v{version}.csv"
     write_csv(results, csv_path)
@@ -114,6 +140,7 @@ def _eval(args: argparse.Namespace) -> int:
         "sample": args.sample,
         **table(results),
         "csv": str(csv_path),
+        **({} if args.mcap is None else {"mcap": str(args.mcap)}),
     }
     print(json.dumps(row))
     return 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 import statistics
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,7 +13,7 @@ import numpy as np
 
 from common.env.break_and_make import BreakAndMakeEnv
 from common.render.protocol import SceneRenderer
-from common.rollout.episode import run_episode
+from common.rollout.episode import Step, run_episode
 from common.rollout.policy import ExpertPolicy, Policy, PolicyInput
 
 METRICS = ("f1b", "f1e", "f1a", "aed")
@@ -58,11 +58,13 @@ def evaluate(
     expert_instructions: bool = False,
     env_options: dict[str, Any] | None = None,
     renderer: SceneRenderer | None = None,
+    on_episode: Callable[[int, list[Step]], None] | None = None,
 ) -> list[EpisodeResult]:
     """Test scenes 0..episodes-1, episode i reset with seed i; the policy acts alone.
 
     With `expert_instructions` the expert plays the break phase (labels are computed only for that),
-    and an expert that would give up in the make phase does not end the episode.
+    and an expert that would give up in the make phase does not end the episode. `on_episode(i,
+    steps)` sees each episode's steps (the evaluator logs them to MCAP).
     """
     env = BreakAndMakeEnv(renderer=renderer, dataset=dataset, split="test", **(env_options or {}))
     actor: Policy = ExpertBreaksPolicyMakes(policy) if expert_instructions else policy
@@ -74,6 +76,8 @@ def evaluate(
                     env, actor, seed=index, index=index, label=expert_instructions, stop_on_give_up=False
                 )
             )
+            if on_episode is not None:
+                on_episode(index, steps)
             last = steps[-1]
             assert last.scores is not None  # the env scores the step that ends an episode
             results.append(

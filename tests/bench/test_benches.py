@@ -15,6 +15,14 @@ CONTRACTS = {
     "expert": {"rc8_label_ms", "rcv_label_ms"},
     "metrics": {"rcv_metrics_ms"},
     "learner": {"tiny_train_samples_per_s", "paper_train_samples_per_s_cpu", "tiny_act_ms", "paper_act_ms"},
+    "codec": {
+        "batch_bytes",
+        "batch_encode_mb_per_s",
+        "batch_decode_mb_per_s",
+        "batch_to_pairs_transitions_per_s",
+        "weights_encode_mb_per_s",
+        "weights_decode_mb_per_s",
+    },
     "expert_solve": {
         "rc2_success",
         "rc4_success",

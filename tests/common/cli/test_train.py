@@ -46,7 +46,10 @@ def test_eval_prints_the_table_and_writes_the_csv(tmp_path: Path, capsys: pytest
     trainer = Trainer(config, tmp_path / "run", renderer=FakeRenderer)
     trainer.run(frames=8, progress=False)
     trainer.close()
-    assert main(["eval", "--checkpoint", str(tmp_path / "run"), "--episodes", "2"]) == 0
+    log = tmp_path / "eval.mcap"
+    assert main(["eval", "--checkpoint", str(tmp_path / "run"), "--episodes", "2", "--mcap", str(log)]) == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert row["dataset"] == "rc-2" and row["episodes"] == 2 and row["policy_version"] == 1
     assert {"f1b", "f1e", "f1a", "aed"} <= set(row) and Path(row["csv"]).is_file()
+    assert row["mcap"] == str(log)
+    assert main(["episode", "replay", str(log)]) == 0  # the logged episodes reproduce their scores
