@@ -8,29 +8,15 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from bench.common import parse_args, pin_cores, report, time_repeats
-from common.env.break_and_make import BreakAndMakeEnv
+from bench.scenes import rendered_steps
 from common.policy.config import preset
 from common.policy.network import InstructioNet
-from common.rollout.episode import Step, run_episode
-from common.rollout.policy import ExpertPolicy
 from common.wire import codec
 from common.wire.convert import batch_from_steps, training_pairs
 from common.wire.messages import TransitionBatch, Weights
 
 BATCH = 64
 MB = 1e6
-
-
-def rendered_steps(count: int) -> list[Step]:
-    """`count` expert steps of RC-4 test episodes, rendered (EGL), with selective modification."""
-    env = BreakAndMakeEnv(dataset="rc-4", split="test", selective_modification=True)
-    steps: list[Step] = []
-    seed = 0
-    while len(steps) < count:
-        steps += run_episode(env, ExpertPolicy(), seed=seed, index=seed, episode_id=seed)
-        seed += 1
-    env.close()
-    return steps[:count]
 
 
 def rate(fn: Callable[[], object], units: float, repeats: int) -> float:

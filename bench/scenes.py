@@ -1,4 +1,4 @@
-"""Benchmark scenes: a deterministic 73-brick vehicle body and RC-8 scenes from the RC sampler.
+"""Benchmark inputs: a deterministic 73-brick vehicle body, RC-8 scenes, and rendered expert steps.
 
 The vehicle is built on the lattice from catalog plates and bricks (x is the length, 16 studs; z the
 width, 6 studs; +y up) with no interpenetration, one connected component, and side connections on
@@ -8,12 +8,17 @@ check on, so a change that made two bricks overlap fails loudly here.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from common.bricks.catalog import shape_by_name
 from common.bricks.rotations import rot_y, transform
 from common.bricks.shape import Polarity
 from common.data.rc import RCConfig, sample_rc_scene
+from common.env.break_and_make import BreakAndMakeEnv
+from common.rollout.episode import Step, run_episode
+from common.rollout.policy import ExpertPolicy
 from common.scene.edits import mating_poses
 from common.scene.scene import Scene
 
@@ -130,3 +135,17 @@ def rc8_scenes(count: int, seed: int = 0) -> list[Scene]:
     """`count` RC-8 scenes (LTRON's six parts, 8 bricks each) from the RC sampler, deterministic by seed."""
     rng = np.random.default_rng(seed)
     return [sample_rc_scene(RCConfig(bricks=8), rng) for _ in range(count)]
+
+
+def rendered_steps(count: int, dataset: str = "rc-4", **options: Any) -> list[Step]:
+    """`count` expert steps of test episodes, rendered (EGL); RC-4 recoloured by default."""
+    if dataset == "rc-4" and not options:
+        options = {"selective_modification": True}
+    env = BreakAndMakeEnv(dataset=dataset, split="test", **options)
+    steps: list[Step] = []
+    seed = 0
+    while len(steps) < count:
+        steps += run_episode(env, ExpertPolicy(), seed=seed, index=seed, episode_id=seed)
+        seed += 1
+    env.close()
+    return steps[:count]

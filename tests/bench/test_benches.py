@@ -15,6 +15,7 @@ CONTRACTS = {
     "expert": {"rc8_label_ms", "rcv_label_ms"},
     "metrics": {"rcv_metrics_ms"},
     "learner": {"tiny_train_samples_per_s", "paper_train_samples_per_s_cpu", "tiny_act_ms", "paper_act_ms"},
+    "replay": {"inserts_per_s", "sample64_p50_ms", "bytes_per_transition_rc8", "bytes_per_transition_rcv"},
     "codec": {
         "batch_bytes",
         "batch_encode_mb_per_s",
