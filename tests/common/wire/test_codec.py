@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import os
 from typing import Any
 
 import msgpack
@@ -35,7 +34,7 @@ def transition(episode: int = 3, index: int = 0, instruction: bytes = b"\x01" * 
         episode_id=episode,
         index=index,
         image_shape=SHAPE,
-        image=os.urandom(40),
+        image=bytes(np.random.default_rng(40).integers(0, 256, 40, dtype=np.uint8)),
         instruction=instruction,
         phase=1,
         recolor=(2, 5),
@@ -184,7 +183,7 @@ GOOD = codec.encode(examples()[3])
 @pytest.mark.parametrize(
     ("data", "reason"),
     [
-        (b"\xc1" + os.urandom(64), "not_msgpack"),
+        (b"\xc1" + bytes(range(64)), "not_msgpack"),  # fixed bytes: xdist workers collect the same ids
         (GOOD[: len(GOOD) // 2], "not_msgpack"),
         (GOOD + b"\x00", "not_msgpack"),
         (b"", "not_msgpack"),
