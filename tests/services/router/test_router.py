@@ -1,0 +1,92 @@
+"""`instructionet router`: clients reach each other through it on loopback; it stops cleanly; bad input."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from common.cli import main
+from common.wire.zenoh_bus import ZenohBus
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _start(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "common.cli", "router", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def test_clients_talk_through_the_router_which_stops_on_sigterm() -> None:
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    router = _start("--listen", endpoint)
+    try:
+        assert router.stdout is not None
+        first = router.stdout.readline()
+        assert "listening on " + endpoint in first, first
+        received: list[bytes] = []
+        got = threading.Event()
+        sub_bus = ZenohBus(connect=[endpoint])
+        pub_bus = ZenohBus(connect=[endpoint])
+
+        def on_message(key: str, payload: bytes) -> None:
+            received.append(payload)
+            got.set()
+
+        sub_bus.subscribe("inet/test/**", on_message)
+        deadline = time.monotonic() + 10
+        while not pub_bus.matched("inet/test/x") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pub_bus.publish("inet/test/x", b"hello", reliable=True)
+        assert got.wait(10) and received == [b"hello"]
+        pub_bus.close()
+        sub_bus.close()
+        router.send_signal(signal.SIGTERM)
+        out, _ = router.communicate(timeout=20)
+        assert router.returncode == 0 and "router stopped" in out
+    finally:
+        if router.poll() is None:
+            router.kill()
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--config", "missing.json5"], "--config missing.json5: no such file"),
+        (["--listen", "tcp/127.0.0.1:notaport"], "cannot start the router"),
+    ],
+)
+def test_bad_input_is_a_clear_error(
+    args: list[str],
+    expected: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["router", *args]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "error: " in err and expected in err, err
+
+
+def test_a_broken_config_file_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = tmp_path / "router.json5"
+    config.write_text("{ mode: ", encoding="utf-8")
+    assert main(["router", "--config", str(config)]) == 2
+    assert "not a usable zenoh config" in capsys.readouterr().err
