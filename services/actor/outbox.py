@@ -1,0 +1,84 @@
+"""The actor outbox: numbered transition batches, kept until the replay acknowledges them, resent."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from common.rollout.episode import Step
+from common.wire.convert import batch_from_steps
+from common.wire.messages import Ack, TransitionBatch
+
+
+@dataclass
+class _Pending:
+    batch: TransitionBatch
+    due: float
+    wait: float
+    sends: int
+
+
+class Outbox:
+    """Batches numbered (actor_run_id, seq) from 0, each kept until its Ack and resent when it is due.
+
+    A batch is first due `resend_after` seconds after it is sent; every resend doubles the wait, up to
+    `max_backoff`, so a replay that is down is not flooded and one that is back gets everything again.
+    When `max_pending` batches wait unacknowledged, `full` tells the actor to stop stepping (backpressure)
+    instead of piling up memory; nothing is ever dropped.
+
+    Args:
+        actor_run_id: this actor process's id (a restart takes a new one).
+        resend_after: seconds before the first resend.
+        max_backoff: the longest wait between resends.
+        max_pending: unacknowledged batches before `full`.
+    """
+
+    def __init__(
+        self, actor_run_id: str, resend_after: float = 2.0, max_backoff: float = 30.0, max_pending: int = 64
+    ) -> None:
+        if resend_after <= 0 or max_backoff < resend_after or max_pending < 1:
+            raise ValueError("need resend_after > 0, max_backoff >= resend_after and max_pending >= 1")
+        self.actor_run_id = actor_run_id
+        self.resend_after = resend_after
+        self.max_backoff = max_backoff
+        self.max_pending = max_pending
+        self.next_seq = 0
+        self.acked = 0
+        self.resends = 0
+        self._pending: dict[int, _Pending] = {}
+
+    def __len__(self) -> int:
+        """Batches sent and not yet acknowledged."""
+        return len(self._pending)
+
+    @property
+    def full(self) -> bool:
+        """Whether the actor should wait for acknowledgements before making more."""
+        return len(self._pending) >= self.max_pending
+
+    def add(self, steps: Sequence[Step], now: float) -> TransitionBatch:
+        """Number the steps as the next batch, keep it until acknowledged, and return it to send."""
+        batch = batch_from_steps(self.actor_run_id, self.next_seq, steps)
+        self._pending[self.next_seq] = _Pending(batch, now + self.resend_after, self.resend_after, 1)
+        self.next_seq += 1
+        return batch
+
+    def ack(self, ack: Ack) -> bool:
+        """Forget an acknowledged batch; False for an ack of another actor run or an unknown seq."""
+        if ack.actor_run_id != self.actor_run_id or self._pending.pop(ack.seq, None) is None:
+            return False
+        self.acked += 1
+        return True
+
+    def due(self, now: float) -> list[TransitionBatch]:
+        """The batches to send again now (oldest first); each one's next wait doubles."""
+        found = []
+        for seq in sorted(self._pending):
+            item = self._pending[seq]
+            if item.due <= now:
+                item.wait = min(2 * item.wait, self.max_backoff)
+                item.due = now + item.wait
+                item.sends += 1
+                self.resends += 1
+                found.append(item.batch)
+        return found
