@@ -1,0 +1,100 @@
+"""The replay service on the bus: transitions in, acks out, samples answered; bad messages only counted."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import Counter
+
+import numpy as np
+
+from common.errors import WireError
+from common.wire import topics
+from common.wire.bus import Bus, Handle
+from common.wire.codec import decode, encode
+from common.wire.messages import SampleRequest, TransitionBatch
+from services.replay.core import ReplayCore
+from services.replay.limiter import RateLimitTimeout
+
+log = logging.getLogger(__name__)
+
+
+class ReplayService:
+    """Subscribes to the run's transitions and answers sample queries, over any `Bus`.
+
+    Every received TransitionBatch is decoded (a malformed one is rejected and counted by reason),
+    stored durably by the core, and acknowledged on the actor's ack key. Sample queries get a
+    SampleBatch once the rate limiter allows it; a query that times out waiting gets an error reply,
+    which the learner sees as no answer and asks again. A liveliness token announces the service.
+
+    Args:
+        bus: the session.
+        run: the training run's name (the key prefix).
+        core: the store, journal and limiter.
+        name: this replay instance's name (its liveliness token).
+        sample_timeout: seconds a sample query waits for the rate limiter.
+        insert_timeout: seconds an insert waits for the rate limiter before it is left unacknowledged.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        run: str,
+        core: ReplayCore,
+        *,
+        name: str = "replay",
+        sample_timeout: float = 10.0,
+        insert_timeout: float = 10.0,
+        seed: int = 0,
+    ) -> None:
+        self.bus = bus
+        self.run = run
+        self.core = core
+        self.sample_timeout = sample_timeout
+        self.insert_timeout = insert_timeout
+        self.rejected: Counter[str] = Counter()
+        """Messages refused, by reason (bounded: the codec's reasons, plus "rate_limited")."""
+        self.acked = 0
+        self._rng = np.random.default_rng(seed)
+        self._lock = threading.Lock()
+        self._handles: list[Handle] = [
+            bus.subscribe(topics.transitions(run), self._on_transitions),
+            bus.declare_queryable(topics.sample(run), self._on_sample),
+            bus.declare_token(topics.liveliness(run, "replay", name)),
+        ]
+
+    def _on_transitions(self, key: str, payload: bytes) -> None:
+        try:
+            batch = decode(payload, TransitionBatch)
+        except WireError as exc:
+            self.rejected[exc.reason] += 1
+            log.warning("rejected a message on %s: %s", key, exc)
+            return
+        try:
+            with self._lock:
+                ack = self.core.insert(batch, timeout=self.insert_timeout)
+        except RateLimitTimeout as exc:
+            self.rejected["rate_limited"] += 1
+            log.info("left batch %s/%d unacknowledged: %s", batch.actor_run_id, batch.seq, exc)
+            return
+        self.bus.publish(topics.acks(self.run, batch.actor_run_id), encode(ack), reliable=True)
+        self.acked += 1
+
+    def _on_sample(self, payload: bytes) -> bytes:
+        try:
+            request = decode(payload, SampleRequest)
+        except WireError as exc:
+            self.rejected[exc.reason] += 1
+            raise
+        with self._lock:
+            limiter = self.core.limiter
+        if limiter is not None:
+            limiter.await_sample(request.count, self.sample_timeout)
+        with self._lock:
+            return encode(self.core.store.sample(request.count, self._rng))
+
+    def close(self) -> None:
+        """Undeclare everything and close the core's journal."""
+        for handle in self._handles:
+            handle.close()
+        self.core.close()

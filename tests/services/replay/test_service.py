@@ -1,0 +1,89 @@
+"""The replay service on a bus: batches acked once, samples served, bad messages counted, service unharmed."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from common.env.break_and_make import BreakAndMakeEnv
+from common.rollout.episode import Step, run_episode
+from common.rollout.policy import ExpertPolicy
+from common.wire import topics
+from common.wire.codec import decode, encode
+from common.wire.convert import batch_from_steps
+from common.wire.inprocess import InProcessBus, InProcessNetwork
+from common.wire.messages import Ack, SampleBatch, SampleRequest
+from services.replay.core import ReplayCore
+from services.replay.limiter import SamplesPerInsert
+from services.replay.service import ReplayService
+from tests.fakes import FakeRenderer
+
+RUN = "test"
+
+
+@pytest.fixture(scope="module")
+def steps() -> list[Step]:
+    env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2", split="test")
+    found = [s for i in range(4) for s in run_episode(env, ExpertPolicy(), seed=i, index=i, episode_id=i)]
+    env.close()
+    return found
+
+
+def _wait(condition: Callable[[], bool], seconds: float = 5.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+def test_batches_are_acked_once_and_samples_served_despite_garbage(tmp_path: Path, steps: list[Step]) -> None:
+    network = InProcessNetwork()
+    service = ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path, 1000), sample_timeout=1)
+    actor = InProcessBus(network)
+    acks: list[Ack] = []
+    lock = threading.Lock()
+
+    def on_ack(key: str, payload: bytes) -> None:
+        with lock:
+            acks.append(decode(payload, Ack))
+
+    actor.subscribe(topics.acks(RUN, "actor-a"), on_ack)
+    batches = [batch_from_steps("actor-a", seq, steps[i : i + 5]) for seq, i in enumerate(range(0, 20, 5))]
+    garbage = [b"\x00\x01", b"", encode(SampleRequest("l", 3)), encode(batches[0])[:-7]]
+    for payload in [encode(batches[0]), *garbage, encode(batches[0]), *(encode(b) for b in batches[1:])]:
+        actor.publish(topics.transitions(RUN), payload)
+    _wait(lambda: len(acks) == 5)
+    assert sorted((a.seq, a.duplicate) for a in acks) == [
+        (0, False),
+        (0, True),
+        (1, False),
+        (2, False),
+        (3, False),
+    ]
+    assert len(service.core.store) == 20
+    assert sum(service.rejected.values()) == len(garbage) and "wrong_type" in service.rejected
+    (reply,) = actor.query(topics.sample(RUN), encode(SampleRequest("learner", 8)), timeout=5)
+    batch = decode(reply, SampleBatch)
+    assert len(batch.transitions) == 8 and batch.replay_size == 20
+    assert actor.query(topics.sample(RUN), b"junk", timeout=1) == []  # an error reply, and still serving
+    assert len(actor.query(topics.sample(RUN), encode(SampleRequest("learner", 2)), timeout=5)) == 1
+    service.close()
+    actor.close()
+
+
+def test_the_rate_limiter_holds_samples_until_enough_is_in(tmp_path: Path, steps: list[Step]) -> None:
+    network = InProcessNetwork()
+    limiter = SamplesPerInsert(ratio=1.0, min_size=10, tolerance=4)
+    service = ReplayService(
+        InProcessBus(network), RUN, ReplayCore(tmp_path, 1000, limiter), sample_timeout=0.2
+    )
+    learner = InProcessBus(network)
+    assert learner.query(topics.sample(RUN), encode(SampleRequest("l", 4)), timeout=2) == []  # below min size
+    learner.publish(topics.transitions(RUN), encode(batch_from_steps("a", 0, steps[:12])))
+    _wait(lambda: service.acked == 1)
+    assert len(learner.query(topics.sample(RUN), encode(SampleRequest("l", 4)), timeout=2)) == 1
+    service.close()
+    learner.close()
