@@ -17,6 +17,7 @@ COMMAND_GROUPS: tuple[str, ...] = (
     "common.cli.policy",
     "common.cli.train",
     "common.cli.router",
+    "common.cli.services",
     "common.cli.episode",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""

@@ -102,3 +102,42 @@ def image_path(text: str) -> Path:
     if path.suffix.lower() != ".png":
         raise argparse.ArgumentTypeError(f"must be a .png file, got {text!r}")
     return path
+
+
+CONNECT_ENV = "INET_CONNECT"
+"""Environment variable with the router endpoints (comma-separated) when --connect is not given."""
+
+
+def add_bus_options(parser: argparse.ArgumentParser) -> None:
+    """--connect ENDPOINT (repeatable, default $INET_CONNECT) and --run NAME, shared by every service."""
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        help=f"router endpoint, e.g. tcp/127.0.0.1:7447 (repeatable; default ${CONNECT_ENV})",
+    )
+    parser.add_argument("--run", default="default", help="the training run's name: the bus key prefix")
+
+
+def run_name(args: argparse.Namespace) -> str:
+    """--run, checked as a bus key chunk (InstructioNetError naming what is wrong)."""
+    from common.errors import InstructioNetError
+    from common.wire import topics
+
+    try:
+        return topics.name("run", args.run)
+    except ValueError as exc:
+        raise InstructioNetError(f"--run: {exc}") from None
+
+
+def connect_endpoints(args: argparse.Namespace) -> list[str]:
+    """The endpoints to connect to: --connect, else $INET_CONNECT; InstructioNetError when neither is set."""
+    import os
+
+    from common.errors import InstructioNetError
+
+    found = args.connect or [e.strip() for e in os.environ.get(CONNECT_ENV, "").split(",") if e.strip()]
+    if not found:
+        raise InstructioNetError(f"give the router with --connect tcp/HOST:7447 or {CONNECT_ENV}")
+    return found

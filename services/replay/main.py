@@ -1,0 +1,58 @@
+"""`instructionet replay`: the replay service on the bus until Ctrl-C or SIGTERM, printing its status."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+from types import FrameType
+
+from common.wire.zenoh_bus import ZenohBus
+from services.replay.core import ReplayCore
+from services.replay.limiter import SamplesPerInsert
+from services.replay.service import ReplayService
+
+
+def run(
+    *,
+    connect: list[str],
+    run_name: str,
+    folder: Path,
+    capacity: int,
+    samples_per_insert: float | None,
+    min_size: int,
+    tolerance: float,
+    name: str,
+    status_every: float = 10.0,
+) -> None:
+    """Serve until SIGINT or SIGTERM; the journal in `folder` makes a restart continue where it was."""
+    limiter = (
+        None if samples_per_insert is None else SamplesPerInsert(samples_per_insert, min_size, tolerance)
+    )
+    core = ReplayCore(folder, capacity, limiter)
+    bus = ZenohBus(connect=connect)
+    service = ReplayService(bus, run_name, core, name=name)
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    print(
+        f"replay {name}: run {run_name!r}, {len(core.store)} transitions restored from {folder}, "
+        f"capacity {capacity}, connected to {', '.join(connect)}",
+        flush=True,
+    )
+    try:
+        while not stop.wait(status_every):
+            print(
+                f"replay {name}: {len(core.store)} held, {core.store.inserted} inserted, "
+                f"{service.acked} acked, {core.duplicates} duplicates, rejected {dict(service.rejected)}",
+                flush=True,
+            )
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        service.close()
+        bus.close()
+        print(f"replay {name}: stopped with {core.store.inserted} inserted", flush=True)

@@ -1,0 +1,135 @@
+"""`instructionet replay` as a process behind a router: acks over Zenoh, and a restart keeps what it acked."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from common.cli import main
+from common.env.break_and_make import BreakAndMakeEnv
+from common.rollout.episode import run_episode
+from common.rollout.policy import ExpertPolicy
+from common.wire import topics
+from common.wire.codec import decode, encode
+from common.wire.convert import batch_from_steps
+from common.wire.messages import Ack, SampleBatch, SampleRequest
+from common.wire.zenoh_bus import ZenohBus
+from tests.fakes import FakeRenderer
+
+pytestmark = pytest.mark.slow
+RUN = "e2e"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _command(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "common.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def _stop(process: subprocess.Popen[str]) -> str:
+    process.send_signal(signal.SIGTERM)
+    out, _ = process.communicate(timeout=30)
+    assert process.returncode == 0, out
+    return out
+
+
+def _sample(bus: ZenohBus, count: int) -> SampleBatch | None:
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        replies = bus.query(topics.sample(RUN), encode(SampleRequest("test", count)), timeout=2)
+        if replies:
+            return decode(replies[0], SampleBatch)
+        time.sleep(0.1)
+    return None
+
+
+def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
+    env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2", split="test")
+    steps = [s for i in range(2) for s in run_episode(env, ExpertPolicy(), seed=i, index=i, episode_id=i)]
+    env.close()
+    batches = [batch_from_steps("actor-e2e", seq, steps[i : i + 4]) for seq, i in enumerate(range(0, 16, 4))]
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    router = _command("router", "--listen", endpoint)
+    processes = [router]
+    try:
+        assert router.stdout is not None and "listening" in router.stdout.readline()
+        replay_args = ["replay", "--connect", endpoint, "--run", RUN, "--dir", str(tmp_path / "replay")]
+        replay = _command(*replay_args, "--status-every", "0.5")
+        processes.append(replay)
+        assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
+        actor = ZenohBus(connect=[endpoint])
+        acks: list[Ack] = []
+        got = threading.Event()
+
+        def on_ack(key: str, payload: bytes) -> None:
+            acks.append(decode(payload, Ack))
+            if len(acks) == len(batches):
+                got.set()
+
+        actor.subscribe(topics.acks(RUN, "actor-e2e"), on_ack)
+        deadline = time.monotonic() + 20
+        while not actor.matched(topics.transitions(RUN)) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for batch in batches:
+            actor.publish(topics.transitions(RUN), encode(batch))
+        assert got.wait(20) and sorted(a.seq for a in acks) == [0, 1, 2, 3]
+        assert "stopped with 16 inserted" in _stop(replay)
+        restarted = _command(*replay_args)
+        processes.append(restarted)
+        assert restarted.stdout is not None and "16 transitions restored" in restarted.stdout.readline()
+        sample = _sample(actor, 8)
+        assert sample is not None and len(sample.transitions) == 8 and sample.replay_size == 16
+        actor.close()
+        _stop(restarted)
+        _stop(router)
+    finally:
+        for process in processes:
+            if process.poll() is None:
+                process.kill()
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["replay", "--dir", "d"], "give the router with --connect"),
+        (["replay", "--connect", "tcp/127.0.0.1:1", "--run", "a/b", "--dir", "d"], "--run: run name 'a/b'"),
+        (
+            ["replay", "--connect", "tcp/127.0.0.1:1", "--dir", "d", "--samples-per-insert", "0"],
+            "must be > 0",
+        ),
+        (
+            ["replay", "--connect", "tcp/127.0.0.1:1", "--dir", "d", "--capacity", "0"],
+            "must be an integer >= 1",
+        ),
+    ],
+)
+def test_bad_input_is_a_clear_error(
+    args: list[str],
+    expected: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("INET_CONNECT", raising=False)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "error: " in err and expected in err, err
