@@ -29,6 +29,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tolerance", type=at_least(1), default=256, help="samples either side may run ahead")
     p.add_argument("--name", default="replay", help="this instance's name")
     p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines")
+    p.add_argument(
+        "--metrics-port", type=at_least(0), default=9102, help="Prometheus port (0: off; default 9102)"
+    )
+    p.add_argument(
+        "--metrics-addr", default="127.0.0.1", help="address /metrics binds (0.0.0.0 in a container)"
+    )
     p.set_defaults(func=_replay)
 
 
@@ -48,5 +54,7 @@ def _replay(args: argparse.Namespace) -> int:
         tolerance=args.tolerance,
         name=args.name,
         status_every=args.status_every,
+        metrics_port=args.metrics_port,
+        metrics_addr=args.metrics_addr,
     )
     return 0

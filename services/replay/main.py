@@ -7,6 +7,7 @@ import threading
 from pathlib import Path
 from types import FrameType
 
+from common.telemetry.metrics import ReplayMetrics, serve
 from common.wire.zenoh_bus import ZenohBus
 from services.replay.core import ReplayCore
 from services.replay.limiter import SamplesPerInsert
@@ -24,6 +25,8 @@ def run(
     tolerance: float,
     name: str,
     status_every: float = 10.0,
+    metrics_port: int = 0,
+    metrics_addr: str = "127.0.0.1",
 ) -> None:
     """Serve until SIGINT or SIGTERM; the journal in `folder` makes a restart continue where it was."""
     limiter = (
@@ -31,7 +34,9 @@ def run(
     )
     core = ReplayCore(folder, capacity, limiter)
     bus = ZenohBus(connect=connect)
-    service = ReplayService(bus, run_name, core, name=name)
+    metrics = ReplayMetrics()
+    serve(metrics.registry, metrics_port, metrics_addr)
+    service = ReplayService(bus, run_name, core, name=name, metrics=metrics)
     stop = threading.Event()
 
     def _stop(signum: int, frame: FrameType | None) -> None:
@@ -40,7 +45,8 @@ def run(
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     print(
         f"replay {name}: run {run_name!r}, {len(core.store)} transitions restored from {folder}, "
-        f"capacity {capacity}, connected to {', '.join(connect)}",
+        f"capacity {capacity}, connected to {', '.join(connect)}"
+        + (f", metrics on http://{metrics_addr}:{metrics_port}/metrics" if metrics_port else ""),
         flush=True,
     )
     try:

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections import Counter
 
 import numpy as np
 
 from common.errors import WireError
+from common.telemetry.metrics import ReplayMetrics
 from common.wire import topics
 from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
@@ -46,6 +48,7 @@ class ReplayService:
         sample_timeout: float = 10.0,
         insert_timeout: float = 10.0,
         seed: int = 0,
+        metrics: ReplayMetrics | None = None,
     ) -> None:
         self.bus = bus
         self.run = run
@@ -55,6 +58,9 @@ class ReplayService:
         self.rejected: Counter[str] = Counter()
         """Messages refused, by reason (bounded: the codec's reasons, plus "rate_limited")."""
         self.acked = 0
+        self.served = 0
+        """Transitions sent to the learner."""
+        self.metrics = metrics or ReplayMetrics()
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
         self._handles: list[Handle] = [
@@ -63,35 +69,60 @@ class ReplayService:
             bus.declare_token(topics.liveliness(run, "replay", name)),
         ]
 
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] += 1
+        self.metrics.rejected.labels(reason).inc()
+
     def _on_transitions(self, key: str, payload: bytes) -> None:
+        self.metrics.received_bytes.labels("transitions").inc(len(payload))
         try:
             batch = decode(payload, TransitionBatch)
         except WireError as exc:
-            self.rejected[exc.reason] += 1
+            self._reject(exc.reason)
             log.warning("rejected a message on %s: %s", key, exc)
             return
+        start = time.perf_counter()
         try:
             with self._lock:
                 ack = self.core.insert(batch, timeout=self.insert_timeout)
         except RateLimitTimeout as exc:
-            self.rejected["rate_limited"] += 1
+            self._reject("rate_limited")
             log.info("left batch %s/%d unacknowledged: %s", batch.actor_run_id, batch.seq, exc)
             return
+        finally:
+            self.metrics.blocked.labels("insert").inc(time.perf_counter() - start)
         self.bus.publish(topics.acks(self.run, batch.actor_run_id), encode(ack), reliable=True)
         self.acked += 1
+        self.metrics.batches.labels("duplicate" if ack.duplicate else "stored").inc()
+        self.metrics.inserts.inc(ack.accepted)
+        self._gauges()
+
+    def _gauges(self) -> None:
+        store = self.core.store
+        self.metrics.size.set(len(store))
+        if store.inserted:
+            self.metrics.samples_per_insert.set(self.served / store.inserted)
 
     def _on_sample(self, payload: bytes) -> bytes:
+        self.metrics.received_bytes.labels("sample").inc(len(payload))
         try:
             request = decode(payload, SampleRequest)
         except WireError as exc:
-            self.rejected[exc.reason] += 1
+            self._reject(exc.reason)
             raise
-        with self._lock:
-            limiter = self.core.limiter
+        limiter = self.core.limiter
         if limiter is not None:
-            limiter.await_sample(request.count, self.sample_timeout)
+            start = time.perf_counter()
+            try:
+                limiter.await_sample(request.count, self.sample_timeout)
+            finally:
+                self.metrics.blocked.labels("sample").inc(time.perf_counter() - start)
         with self._lock:
-            return encode(self.core.store.sample(request.count, self._rng))
+            reply = encode(self.core.store.sample(request.count, self._rng))
+        self.served += request.count
+        self.metrics.samples.inc(request.count)
+        self._gauges()
+        return reply
 
     def close(self) -> None:
         """Undeclare everything and close the core's journal."""

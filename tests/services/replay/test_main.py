@@ -9,9 +9,11 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.request
 from pathlib import Path
 
 import pytest
+from prometheus_client.parser import text_string_to_metric_families
 
 from common.cli import main
 from common.env.break_and_make import BreakAndMakeEnv
@@ -72,7 +74,8 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
     try:
         assert router.stdout is not None and "listening" in router.stdout.readline()
         replay_args = ["replay", "--connect", endpoint, "--run", RUN, "--dir", str(tmp_path / "replay")]
-        replay = _command(*replay_args, "--status-every", "0.5")
+        port = _free_port()
+        replay = _command(*replay_args, "--status-every", "0.5", "--metrics-port", str(port))
         processes.append(replay)
         assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
         actor = ZenohBus(connect=[endpoint])
@@ -91,8 +94,16 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
         for batch in batches:
             actor.publish(topics.transitions(RUN), encode(batch))
         assert got.wait(20) and sorted(a.seq for a in acks) == [0, 1, 2, 3]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as response:
+            families = {f.name: f for f in text_string_to_metric_families(response.read().decode())}
+        assert families["inet_replay_inserts"].samples[0].value == 16
+        assert {
+            s.labels["result"]: s.value
+            for s in families["inet_replay_batches"].samples
+            if s.name.endswith("_total")
+        } == {"stored": 4.0}
         assert "stopped with 16 inserted" in _stop(replay)
-        restarted = _command(*replay_args)
+        restarted = _command(*replay_args, "--metrics-port", "0")
         processes.append(restarted)
         assert restarted.stdout is not None and "16 transitions restored" in restarted.stdout.readline()
         sample = _sample(actor, 8)

@@ -8,6 +8,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from prometheus_client import generate_latest
+from prometheus_client.parser import text_string_to_metric_families
 
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import Step, run_episode
@@ -87,3 +89,28 @@ def test_the_rate_limiter_holds_samples_until_enough_is_in(tmp_path: Path, steps
     assert len(learner.query(topics.sample(RUN), encode(SampleRequest("l", 4)), timeout=2)) == 1
     service.close()
     learner.close()
+
+
+def test_metrics_follow_what_the_service_did(tmp_path: Path, steps: list[Step]) -> None:
+    network = InProcessNetwork()
+    service = ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path, 1000), sample_timeout=1)
+    actor = InProcessBus(network)
+    batch = batch_from_steps("a", 0, steps[:6])
+    for payload in (encode(batch), encode(batch), b"junk"):
+        actor.publish(topics.transitions(RUN), payload)
+    _wait(lambda: service.acked == 2 and sum(service.rejected.values()) == 1)
+    assert len(actor.query(topics.sample(RUN), encode(SampleRequest("l", 3)), timeout=5)) == 1
+    text = generate_latest(service.metrics.registry).decode()
+    values = {
+        (s.name, tuple(sorted(s.labels.items()))): s.value
+        for family in text_string_to_metric_families(text)
+        for s in family.samples
+    }
+    assert values[("inet_replay_inserts_total", ())] == 6
+    assert values[("inet_replay_batches_total", (("result", "duplicate"),))] == 1
+    assert values[("inet_replay_rejected_total", (("reason", "not_msgpack"),))] == 1
+    assert values[("inet_replay_samples_total", ())] == 3 and values[("inet_replay_size", ())] == 6
+    assert values[("inet_replay_samples_per_insert", ())] == 0.5
+    assert all(name.startswith("inet_") for name, _ in values if not name.startswith(("python_", "process_")))
+    service.close()
+    actor.close()
