@@ -1,1 +1,1 @@
-"""Telemetry: MCAP episode logs (written, read back, drawn and replayed) and the services' Prometheus metrics."""
+"""Telemetry: MCAP episode logs (written, read back, drawn, replayed) and the services' Prometheus metrics."""
