@@ -9,6 +9,7 @@ the journal drop whole segments whose batches are all evicted.
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from pathlib import Path
 
@@ -64,7 +65,11 @@ class SeenBatches:
 
 
 class ReplayCore:
-    """Store, journal, de-duplication and rate limiting of the replay service.
+    """Store, journal, de-duplication and rate limiting of the replay service; safe across threads.
+
+    Inserts are serialised among themselves (de-duplication, the limiter and the journal in order);
+    the store has its own lock, held only to change or draw from it, so a sampler is never stuck
+    behind an insert waiting for the rate limiter, and the other way round.
 
     Args:
         folder: the service's data folder (the journal lives in `folder/journal`).
@@ -85,6 +90,8 @@ class ReplayCore:
     ) -> None:
         self.store = ReplayStore(capacity)
         self.limiter = limiter
+        self._insert_lock = threading.Lock()
+        self._store_lock = threading.Lock()
         self.seen = SeenBatches()
         self.duplicates = 0
         self._records: deque[tuple[int, int]] = deque()
@@ -107,14 +114,16 @@ class ReplayCore:
             RateLimitTimeout: the learner is too far behind to take more within `timeout` seconds;
                 nothing was stored or acknowledged, and the actor resends later.
         """
-        if (batch.actor_run_id, batch.seq) in self.seen:
-            self.duplicates += 1
-            return Ack(batch.actor_run_id, batch.seq, 0, True)
-        if self.limiter is not None:
-            self.limiter.await_insert(len(batch.transitions), timeout)
-        number = self.journal.append([encode(batch)])
-        self._apply(number, batch)
-        self._evict()
+        with self._insert_lock:
+            if (batch.actor_run_id, batch.seq) in self.seen:
+                self.duplicates += 1
+                return Ack(batch.actor_run_id, batch.seq, 0, True)
+            if self.limiter is not None:
+                self.limiter.await_insert(len(batch.transitions), timeout)
+            number = self.journal.append([encode(batch)])
+            with self._store_lock:
+                self._apply(number, batch)
+                self._evict()
         return Ack(batch.actor_run_id, batch.seq, len(batch.transitions), False)
 
     def sample(self, count: int, rng: np.random.Generator, timeout: float = 30.0) -> SampleBatch:
@@ -125,7 +134,8 @@ class ReplayCore:
         """
         if self.limiter is not None:
             self.limiter.await_sample(count, timeout)
-        return self.store.sample(count, rng)
+        with self._store_lock:
+            return self.store.sample(count, rng)
 
     def close(self) -> None:
         """Close the journal."""

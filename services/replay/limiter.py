@@ -40,6 +40,8 @@ class SamplesPerInsert:
         self.tolerance = float(tolerance)
         self.inserts = 0
         self.samples = 0
+        self.waited = {"insert": 0.0, "sample": 0.0}
+        """Seconds each side has spent waiting (the services export them)."""
         self._cond = threading.Condition()
 
     def restore(self, inserts: int, samples: int) -> None:
@@ -65,26 +67,30 @@ class SamplesPerInsert:
 
     def await_sample(self, n: int, timeout: float) -> None:
         """Wait until `n` samples may be drawn, then count them; RateLimitTimeout after `timeout` s."""
-        self._wait(lambda: self.can_sample(n), timeout, f"{n} samples")
+        self._wait(lambda: self.can_sample(n), timeout, f"{n} samples", "sample")
         with self._cond:
             self.samples += n
             self._cond.notify_all()
 
     def await_insert(self, n: int, timeout: float) -> None:
         """Wait until `n` inserts are allowed, then count them; RateLimitTimeout after `timeout` s."""
-        self._wait(lambda: self.can_insert(n), timeout, f"{n} inserts")
+        self._wait(lambda: self.can_insert(n), timeout, f"{n} inserts", "insert")
         with self._cond:
             self.inserts += n
             self._cond.notify_all()
 
-    def _wait(self, ready: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
+    def _wait(self, ready: Callable[[], bool], timeout: float, what: str, side: str) -> None:
+        start = time.monotonic()
+        deadline = start + timeout
         with self._cond:
-            while not ready():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise RateLimitTimeout(
-                        f"waited {timeout:g} s for {what}: {self.inserts} inserted, {self.samples} sampled, "
-                        f"ratio {self.ratio:g}, min size {self.min_size}"
-                    )
-                self._cond.wait(left)
+            try:
+                while not ready():
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise RateLimitTimeout(
+                            f"waited {timeout:g} s for {what}: {self.inserts} inserted, {self.samples} "
+                            f"sampled, ratio {self.ratio:g}, min size {self.min_size}"
+                        )
+                    self._cond.wait(left)
+            finally:
+                self.waited[side] += time.monotonic() - start

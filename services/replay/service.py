@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import logging
-import threading
-import time
 from collections import Counter
 
 import numpy as np
@@ -62,7 +60,7 @@ class ReplayService:
         """Transitions sent to the learner."""
         self.metrics = metrics or ReplayMetrics()
         self._rng = np.random.default_rng(seed)
-        self._lock = threading.Lock()
+        self._waited: dict[str, float] = {}
         self._handles: list[Handle] = [
             bus.subscribe(topics.transitions(run), self._on_transitions),
             bus.declare_queryable(topics.sample(run), self._on_sample),
@@ -81,27 +79,30 @@ class ReplayService:
             self._reject(exc.reason)
             log.warning("rejected a message on %s: %s", key, exc)
             return
-        start = time.perf_counter()
         try:
-            with self._lock:
-                ack = self.core.insert(batch, timeout=self.insert_timeout)
+            ack = self.core.insert(batch, timeout=self.insert_timeout)
         except RateLimitTimeout as exc:
             self._reject("rate_limited")
             log.info("left batch %s/%d unacknowledged: %s", batch.actor_run_id, batch.seq, exc)
             return
         finally:
-            self.metrics.blocked.labels("insert").inc(time.perf_counter() - start)
+            self._gauges()
         self.bus.publish(topics.acks(self.run, batch.actor_run_id), encode(ack), reliable=True)
         self.acked += 1
         self.metrics.batches.labels("duplicate" if ack.duplicate else "stored").inc()
         self.metrics.inserts.inc(ack.accepted)
-        self._gauges()
 
     def _gauges(self) -> None:
+        """The gauges, and the limiter's waiting time since the last call."""
         store = self.core.store
         self.metrics.size.set(len(store))
         if store.inserted:
             self.metrics.samples_per_insert.set(self.served / store.inserted)
+        limiter = self.core.limiter
+        if limiter is not None:
+            for side, total in limiter.waited.items():
+                self.metrics.blocked.labels(side).inc(total - self._waited.get(side, 0.0))
+                self._waited[side] = total
 
     def _on_sample(self, payload: bytes) -> bytes:
         self.metrics.received_bytes.labels("sample").inc(len(payload))
@@ -110,19 +111,13 @@ class ReplayService:
         except WireError as exc:
             self._reject(exc.reason)
             raise
-        limiter = self.core.limiter
-        if limiter is not None:
-            start = time.perf_counter()
-            try:
-                limiter.await_sample(request.count, self.sample_timeout)
-            finally:
-                self.metrics.blocked.labels("sample").inc(time.perf_counter() - start)
-        with self._lock:
-            reply = encode(self.core.store.sample(request.count, self._rng))
-        self.served += request.count
-        self.metrics.samples.inc(request.count)
-        self._gauges()
-        return reply
+        try:
+            drawn = self.core.sample(request.count, self._rng, timeout=self.sample_timeout)
+            self.served += request.count
+            self.metrics.samples.inc(request.count)
+        finally:
+            self._gauges()
+        return encode(drawn)
 
     def close(self) -> None:
         """Undeclare everything and close the core's journal."""
