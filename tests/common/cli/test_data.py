@@ -11,6 +11,7 @@ import pytest
 from common.cli import main
 from common.data.registry import generate_scene, generator_for
 from common.scene.ldraw import read_scene
+from tests.helpers import fails
 
 
 @pytest.fixture(scope="module")
@@ -19,15 +20,6 @@ def stored(tmp_path_factory: pytest.TempPathFactory) -> Path:
     argv = ["data", "make", "rc-2", "--train", "4", "--test", "3", "--out", str(out), "--no-progress"]
     assert main(argv) == 0
     return out / "rc-2.json"
-
-
-def _fails(argv: list[str], capsys: pytest.CaptureFixture[str], *expected: str) -> str:
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err and "error: " in err, err
-    for text in expected:
-        assert text in err, err
-    return err
 
 
 @pytest.mark.parametrize(
@@ -46,21 +38,21 @@ def test_make_refuses_bad_numbers_and_creates_nothing(
 ) -> None:
     out = tmp_path / "out"
     argv = ["data", "make", "rc-4", "--train", "1", "--out", str(out), "--no-progress"]
-    _fails([*argv, *extra], capsys, expected)
+    fails([*argv, *extra], capsys, expected)
     assert not out.exists()
 
 
 def test_make_refuses_bad_names_and_paths(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
-    _fails(["data", "make", "rc-9", "--train", "1", "--out", str(out)], capsys, "unknown dataset 'rc-9'")
+    fails(["data", "make", "rc-9", "--train", "1", "--out", str(out)], capsys, "unknown dataset 'rc-9'")
     assert not out.exists()
     file = tmp_path / "file.txt"
     file.write_text("x")
     for target in (file, file / "below"):
-        _fails(["data", "make", "rc-2", "--train", "1", "--out", str(target)], capsys, "not a directory")
+        fails(["data", "make", "rc-2", "--train", "1", "--out", str(target)], capsys, "not a directory")
     (tmp_path / "d").mkdir()
     (tmp_path / "d" / "rc-2").write_text("x")  # where the shard folder should go
-    _fails(["data", "make", "rc-2", "--train", "1", "--out", str(tmp_path / "d")], capsys, "not a directory")
+    fails(["data", "make", "rc-2", "--train", "1", "--out", str(tmp_path / "d")], capsys, "not a directory")
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["d", "file.txt", "rc-2"]
 
 
@@ -77,13 +69,13 @@ def test_info_by_path_or_name(stored: Path, capsys: pytest.CaptureFixture[str]) 
 
 def test_info_errors_name_both_options(stored: Path, capsys: pytest.CaptureFixture[str]) -> None:
     both = ("--dataset NAME", "--path FILE.json")
-    _fails(["data", "info"], capsys, "give one dataset", *both)
-    _fails(["data", "info", str(stored), "--dataset", "rc-2"], capsys, "give one dataset", *both)
-    _fails(["data", "info", "--dataset", "rc-2", "--path", str(stored)], capsys, "not allowed with")
-    _fails(["data", "info", "--dataset", "rc-9"], capsys, "unknown dataset 'rc-9'", "--path FILE.json")
-    _fails(["data", "info", "--dataset", "rc-2", "--verify"], capsys, "--verify checks stored shards")
-    _fails(["data", "info", "--path", str(stored), "--seed", "1"], capsys, "--seed applies to --dataset")
-    _fails(["data", "info", "--path", str(stored.parent / "nope.json")], capsys, "not found")
+    fails(["data", "info"], capsys, "give one dataset", *both)
+    fails(["data", "info", str(stored), "--dataset", "rc-2"], capsys, "give one dataset", *both)
+    fails(["data", "info", "--dataset", "rc-2", "--path", str(stored)], capsys, "not allowed with")
+    fails(["data", "info", "--dataset", "rc-9"], capsys, "unknown dataset 'rc-9'", "--path FILE.json")
+    fails(["data", "info", "--dataset", "rc-2", "--verify"], capsys, "--verify checks stored shards")
+    fails(["data", "info", "--path", str(stored), "--seed", "1"], capsys, "--seed applies to --dataset")
+    fails(["data", "info", "--path", str(stored.parent / "nope.json")], capsys, "not found")
 
 
 def test_info_refuses_a_truncated_shard(
@@ -94,28 +86,28 @@ def test_info_refuses_a_truncated_shard(
     shutil.copytree(stored.parent, tmp_path / "c")
     shard = tmp_path / "c" / "rc-2" / "train-000000.tar"
     shard.write_bytes(shard.read_bytes()[:700])
-    _fails(["data", "info", str(tmp_path / "c")], capsys, f"{shard}: shard is 700 bytes", "truncated")
+    fails(["data", "info", str(tmp_path / "c")], capsys, f"{shard}: shard is 700 bytes", "truncated")
 
 
 def test_export_errors(stored: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "ldraw"
     base = ["data", "export", str(stored), "--out", str(out)]
-    _fails([*base, "--count", "0"], capsys, "argument --count: must be an integer >= 1, got 0")
-    _fails([*base, "--start", "-1"], capsys, "argument --start: must be an integer >= 0, got -1")
-    _fails([*base, "--count", "4"], capsys, "scenes 0..3 of split 'test' of rc-2: it has 3 scenes (0..2)")
-    _fails([*base, "--split", "dev"], capsys, "no split 'dev'")
-    _fails([*base, "--format", "obj"], capsys, "invalid choice")
+    fails([*base, "--count", "0"], capsys, "argument --count: must be an integer >= 1, got 0")
+    fails([*base, "--start", "-1"], capsys, "argument --start: must be an integer >= 0, got -1")
+    fails([*base, "--count", "4"], capsys, "scenes 0..3 of split 'test' of rc-2: it has 3 scenes (0..2)")
+    fails([*base, "--split", "dev"], capsys, "no split 'dev'")
+    fails([*base, "--format", "obj"], capsys, "invalid choice")
     assert not out.exists()
     file = tmp_path / "file.txt"
     file.write_text("x")
-    _fails(
+    fails(
         ["data", "export", str(stored), "--count", "1", "--out", str(file)],
         capsys,
         f"--out {file}: exists and is not",
     )
     gen = ["data", "export", "--dataset", "rc-4", "--out", str(out)]
-    _fails([*gen, "--start", "999", "--count", "2"], capsys, "of rc-4: it has 1000 scenes (0..999)")
-    _fails([*gen, "--split", "dev"], capsys, "unknown split 'dev'")
+    fails([*gen, "--start", "999", "--count", "2"], capsys, "of rc-4: it has 1000 scenes (0..999)")
+    fails([*gen, "--split", "dev"], capsys, "unknown split 'dev'")
     assert not out.exists()
 
 
@@ -133,15 +125,15 @@ def test_show_errors_before_rendering(
     stored: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     png = str(tmp_path / "grid.png")
-    _fails(["data", "show", "rc-v", "--count", "0", "--out", png], capsys, "argument --count: must be")
-    _fails(["data", "show", "rc-v", "--size", "8", "--out", png], capsys, "must be an integer >= 16")
-    _fails(["data", "show", "rc-v", "--seed", "-1", "--out", png], capsys, "must be an integer >= 0")
-    _fails(["data", "show", "rc-9", "--out", png], capsys, "unknown dataset 'rc-9'", "--path FILE.json")
-    _fails(["data", "show", "--out", png], capsys, "give one dataset", "--dataset NAME", "--path FILE.json")
-    _fails(["data", "show", "rc-v", "--out", str(tmp_path / "grid.jpg")], capsys, "a .png file")
-    _fails(["data", "show", "rc-v", "--out", str(tmp_path)], capsys, "a .png file")
-    _fails(["data", "show", "rc-v", "--split", "dev", "--out", png], capsys, "unknown split 'dev'")
-    _fails(
+    fails(["data", "show", "rc-v", "--count", "0", "--out", png], capsys, "argument --count: must be")
+    fails(["data", "show", "rc-v", "--size", "8", "--out", png], capsys, "must be an integer >= 16")
+    fails(["data", "show", "rc-v", "--seed", "-1", "--out", png], capsys, "must be an integer >= 0")
+    fails(["data", "show", "rc-9", "--out", png], capsys, "unknown dataset 'rc-9'", "--path FILE.json")
+    fails(["data", "show", "--out", png], capsys, "give one dataset", "--dataset NAME", "--path FILE.json")
+    fails(["data", "show", "rc-v", "--out", str(tmp_path / "grid.jpg")], capsys, "a .png file")
+    fails(["data", "show", "rc-v", "--out", str(tmp_path)], capsys, "a .png file")
+    fails(["data", "show", "rc-v", "--split", "dev", "--out", png], capsys, "unknown split 'dev'")
+    fails(
         ["data", "show", "--path", str(stored), "--count", "5", "--split", "test", "--out", png],
         capsys,
         "has 3",

@@ -8,12 +8,7 @@ import pytest
 from PIL import Image
 
 from common.cli import main
-
-
-def _fails(argv: list[str], capsys: pytest.CaptureFixture[str], expected: str) -> None:
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err and "error: " in err and expected in err, err
+from tests.helpers import fails
 
 
 @pytest.mark.parametrize(
@@ -35,7 +30,7 @@ def test_bad_input_is_a_clear_error(
     extra: list[str], expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = ["--out", str(tmp_path / "sheet.png")] if "--out" not in extra else []
-    _fails(["env", "show", *out, *extra], capsys, expected)
+    fails(["env", "show", *out, *extra], capsys, expected)
     assert not (tmp_path / "sheet.png").exists()
 
 

@@ -11,6 +11,7 @@ from common.cli import main
 from common.train.config import train_preset
 from common.train.loop import Trainer
 from tests.fakes import FakeRenderer
+from tests.helpers import fails
 
 
 @pytest.mark.parametrize(
@@ -32,9 +33,7 @@ def test_bad_input_is_a_clear_error(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err and "error: " in err and expected in err, err
+    fails(argv, capsys, expected)
     assert not (tmp_path / "RUN").exists()
 
 

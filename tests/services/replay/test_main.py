@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
 import urllib.request
@@ -15,7 +10,6 @@ from pathlib import Path
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from common.cli import main
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy
@@ -25,32 +19,10 @@ from common.wire.convert import batch_from_steps
 from common.wire.messages import Ack, SampleBatch, SampleRequest
 from common.wire.zenoh_bus import ZenohBus
 from tests.fakes import FakeRenderer
+from tests.helpers import command, fails, free_port, stop
 
 pytestmark = pytest.mark.slow
 RUN = "e2e"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _command(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "common.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-
-
-def _stop(process: subprocess.Popen[str]) -> str:
-    process.send_signal(signal.SIGTERM)
-    out, _ = process.communicate(timeout=30)
-    assert process.returncode == 0, out
-    return out
 
 
 def _sample(bus: ZenohBus, count: int) -> SampleBatch | None:
@@ -68,14 +40,14 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
     steps = [s for i in range(2) for s in run_episode(env, ExpertPolicy(), seed=i, index=i, episode_id=i)]
     env.close()
     batches = [batch_from_steps("actor-e2e", seq, steps[i : i + 4]) for seq, i in enumerate(range(0, 16, 4))]
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    router = _command("router", "--listen", endpoint)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = command("router", "--listen", endpoint)
     processes = [router]
     try:
         assert router.stdout is not None and "listening" in router.stdout.readline()
         replay_args = ["replay", "--connect", endpoint, "--run", RUN, "--dir", str(tmp_path / "replay")]
-        port = _free_port()
-        replay = _command(*replay_args, "--status-every", "0.5", "--metrics-port", str(port))
+        port = free_port()
+        replay = command(*replay_args, "--status-every", "0.5", "--metrics-port", str(port))
         processes.append(replay)
         assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
         actor = ZenohBus(connect=[endpoint])
@@ -102,15 +74,15 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
             for s in families["inet_replay_batches"].samples
             if s.name.endswith("_total")
         } == {"stored": 4.0}
-        assert "stopped with 16 inserted" in _stop(replay)
-        restarted = _command(*replay_args, "--metrics-port", "0")
+        assert "stopped with 16 inserted" in stop(replay)
+        restarted = command(*replay_args, "--metrics-port", "0")
         processes.append(restarted)
         assert restarted.stdout is not None and "16 transitions restored" in restarted.stdout.readline()
         sample = _sample(actor, 8)
         assert sample is not None and len(sample.transitions) == 8 and sample.replay_size == 16
         actor.close()
-        _stop(restarted)
-        _stop(router)
+        stop(restarted)
+        stop(router)
     finally:
         for process in processes:
             if process.poll() is None:
@@ -141,6 +113,4 @@ def test_bad_input_is_a_clear_error(
 ) -> None:
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("INET_CONNECT", raising=False)
-    assert main(args) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err and "error: " in err and expected in err, err
+    fails(args, capsys, expected)

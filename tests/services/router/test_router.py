@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -15,27 +10,12 @@ import pytest
 
 from common.cli import main
 from common.wire.zenoh_bus import ZenohBus
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _start(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "router", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+from tests.helpers import command, fails, free_port, stop
 
 
 def test_clients_talk_through_the_router_which_stops_on_sigterm() -> None:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    router = _start("--listen", endpoint)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = command("router", "--listen", endpoint)
     try:
         assert router.stdout is not None
         first = router.stdout.readline()
@@ -57,9 +37,7 @@ def test_clients_talk_through_the_router_which_stops_on_sigterm() -> None:
         assert got.wait(10) and received == [b"hello"]
         pub_bus.close()
         sub_bus.close()
-        router.send_signal(signal.SIGTERM)
-        out, _ = router.communicate(timeout=20)
-        assert router.returncode == 0 and "router stopped" in out
+        assert "router stopped" in stop(router)
     finally:
         if router.poll() is None:
             router.kill()
@@ -80,9 +58,7 @@ def test_bad_input_is_a_clear_error(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    assert main(["router", *args]) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err and "error: " in err and expected in err, err
+    fails(["router", *args], capsys, expected)
 
 
 def test_a_broken_config_file_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,0 +1,49 @@
+"""Shared test helpers: the command's error contract, free loopback ports, the command as a process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from common.cli import main
+
+
+def fails(argv: list[str], capsys: pytest.CaptureFixture[str], *expected: str) -> str:
+    """Run the command in process: status 2, an `error: ...` naming each of `expected`, no traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "error: " in err, err
+    for text in expected:
+        assert text in err, err
+    return err
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def command(*args: str) -> subprocess.Popen[str]:
+    """`instructionet ARGS` as a separate process, stdout and stderr together, unbuffered."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "common.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def stop(process: subprocess.Popen[str]) -> str:
+    """SIGTERM a command process, wait for it, check it exited 0, and return what it printed."""
+    process.send_signal(signal.SIGTERM)
+    out, _ = process.communicate(timeout=30)
+    assert process.returncode == 0, out
+    return out
