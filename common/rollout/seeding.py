@@ -21,19 +21,16 @@ def episode_rng(seed: int) -> np.random.Generator:
 
 def generator_state(rng: np.random.Generator) -> dict[str, Any]:
     """The generator's state as plain data that msgpack and JSON carry (its 128-bit words as strings)."""
-    return _map_ints(rng.bit_generator.state, str)
+    return _convert(rng.bit_generator.state, int, str)
 
 
 def set_generator_state(rng: np.random.Generator, state: dict[str, Any]) -> None:
     """Put a generator back into a state `generator_state` took."""
-    rng.bit_generator.state = _map_ints(state, int, strings=True)
+    rng.bit_generator.state = _convert(state, str, int)
 
 
-def _map_ints(value: Any, convert: Any, strings: bool = False) -> Any:
+def _convert(value: Any, kind: type, to: type) -> Any:
+    """`value` with every `kind` leaf (the generator's name excepted) passed through `to`."""
     if isinstance(value, dict):
-        return {k: v if k == "bit_generator" else _map_ints(v, convert, strings) for k, v in value.items()}
-    if isinstance(value, int) and not strings:
-        return convert(value)
-    if isinstance(value, str) and strings:
-        return convert(value)
-    return value
+        return {k: v if k == "bit_generator" else _convert(v, kind, to) for k, v in value.items()}
+    return to(value) if isinstance(value, kind) else value

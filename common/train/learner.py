@@ -28,8 +28,10 @@ class Learner:
         self.model = model
         self.config = config
         self.device = torch.device(device)
-        decay = [p for n, p in model.named_parameters() if p.ndim >= 2 and "positions" not in n]
-        other = [p for n, p in model.named_parameters() if not (p.ndim >= 2 and "positions" not in n)]
+        decay: list[torch.nn.Parameter] = []
+        other: list[torch.nn.Parameter] = []
+        for name, parameter in model.named_parameters():
+            (decay if parameter.ndim >= 2 and "positions" not in name else other).append(parameter)
         self.optimizer = torch.optim.AdamW(
             [{"params": decay, "weight_decay": config.weight_decay}, {"params": other, "weight_decay": 0.0}],
             lr=config.lr,
