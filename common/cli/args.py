@@ -107,15 +107,25 @@ def image_path(text: str) -> Path:
 CONNECT_ENV = "INET_CONNECT"
 """Environment variable with the router endpoints (comma-separated) when --connect is not given."""
 
+BUS_CONFIG_ENV = "INET_BUS_CONFIG"
+"""Environment variable with a zenoh client config file (TLS, mutual TLS) when --bus-config is not given."""
+
 
 def add_bus_options(parser: argparse.ArgumentParser) -> None:
-    """--connect ENDPOINT (repeatable, default $INET_CONNECT) and --run NAME, shared by every service."""
+    """--connect ENDPOINT (repeatable, default $INET_CONNECT), --bus-config FILE and --run NAME."""
     parser.add_argument(
         "--connect",
         action="append",
         default=None,
         metavar="ENDPOINT",
         help=f"router endpoint, e.g. tcp/127.0.0.1:7447 (repeatable; default ${CONNECT_ENV})",
+    )
+    parser.add_argument(
+        "--bus-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help=f"zenoh client config file: TLS, mutual TLS (default ${BUS_CONFIG_ENV}; deploy/README.md)",
     )
     parser.add_argument("--run", default="default", help="the training run's name: the bus key prefix")
 
@@ -129,6 +139,18 @@ def run_name(args: argparse.Namespace) -> str:
         return topics.name("run", args.run)
     except ValueError as exc:
         raise InstructioNetError(f"--run: {exc}") from None
+
+
+def bus_config(args: argparse.Namespace) -> Path | None:
+    """--bus-config, else $INET_BUS_CONFIG, else None; InstructioNetError for a file that is not there."""
+    import os
+
+    from common.errors import InstructioNetError
+
+    found = args.bus_config or (Path(os.environ[BUS_CONFIG_ENV]) if os.environ.get(BUS_CONFIG_ENV) else None)
+    if found is not None and not found.is_file():
+        raise InstructioNetError(f"--bus-config: no such file {str(found)!r}")
+    return found
 
 
 def connect_endpoints(args: argparse.Namespace) -> list[str]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common.cli.args import add_bus_options, at_least, connect_endpoints, run_name
+from common.cli.args import add_bus_options, at_least, bus_config, connect_endpoints, run_name
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -46,6 +46,7 @@ def _replay(args: argparse.Namespace) -> int:
         raise InstructioNetError(f"--samples-per-insert must be > 0, got {args.samples_per_insert}")
     run(
         connect=connect_endpoints(args),
+        bus_config=bus_config(args),
         run_name=run_name(args),
         folder=args.dir,
         capacity=args.capacity,

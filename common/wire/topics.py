@@ -91,3 +91,25 @@ def parse_liveliness(run: str, key: str) -> tuple[str, str]:
     if len(parts) != 2 or not all(parts):
         raise ValueError(f"{key!r} is not a liveliness key of run {run!r}")
     return parts[0], parts[1]
+
+
+_KINDS = {
+    "transitions": "transitions",
+    "acks": "acks",
+    "weights/data": "weights",
+    "weights/announce": "weights_announce",
+    "weights/latest": "weights_latest",
+    "replay/sample": "sample",
+    "eval/reports": "eval_reports",
+    "status": "status",
+}
+KINDS = (*dict.fromkeys(_KINDS.values()), "other")
+"""Every value `kind` returns: a bounded label set for bus metrics."""
+
+
+def kind(key: str) -> str:
+    """The kind of a key of any run ("transitions", "acks", "weights", "sample", ...; else "other")."""
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        return "other"
+    return _KINDS.get("/".join(parts[2:4]), _KINDS.get(parts[2], "other"))

@@ -6,6 +6,7 @@ import json
 import logging
 import threading
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -18,31 +19,51 @@ MODES = ("peer", "client", "router")
 
 
 def zenoh_config(
-    *, mode: str = "client", connect: Sequence[str] = (), listen: Sequence[str] = ()
+    *,
+    mode: str = "client",
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    config_file: str | Path | None = None,
 ) -> zenoh.Config:
     """A zenoh config that reaches exactly the given endpoints: no multicast scouting, no gossip.
 
-    Both endpoint lists are always written, so zenoh's defaults (a peer listens on every interface)
-    never apply: a session listens only where `listen` says and connects only where `connect` says.
+    Without a file, both endpoint lists are always written, so zenoh's defaults (a peer listens on
+    every interface) never apply: a session listens only where `listen` says and connects only where
+    `connect` says. A file (TLS, mutual TLS, access control; deploy/README.md) is used as it is, with
+    `mode` set and the endpoints given here replacing its own; scouting and gossip stay off unless the
+    file mentions them, so a session never announces itself on a network nobody asked it to.
 
     Args:
         mode: "client" (through a router), "peer" or "router".
         connect: endpoints to connect to, e.g. ["tcp/127.0.0.1:7447"].
         listen: endpoints to listen on (a router's, or a peer's).
+        config_file: a zenoh JSON5 config file.
 
     Raises:
-        ValueError: an unknown mode, or a client with nothing to connect to.
+        ValueError: an unknown mode, a client with nothing to connect to, or an unusable file.
     """
     if mode not in MODES:
         raise ValueError(f"zenoh mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if mode == "client" and not connect:
+    text = ""
+    if config_file is None:
+        config = zenoh.Config()
+    else:
+        try:
+            text = Path(config_file).read_text(encoding="utf-8")
+            config = zenoh.Config.from_file(str(config_file))
+        except Exception as exc:  # OSError, or the binding's ZError/ValueError for invalid files
+            raise ValueError(f"{config_file}: not a usable zenoh config ({exc})") from None
+    if mode == "client" and not connect and "connect" not in text:
         raise ValueError("a zenoh client needs at least one endpoint to connect to")
-    config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
-    config.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    config.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    config.insert_json5("scouting/gossip/enabled", "false")
+    if connect or config_file is None:
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen or config_file is None:
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if "multicast" not in text:
+        config.insert_json5("scouting/multicast/enabled", "false")
+    if "gossip" not in text:
+        config.insert_json5("scouting/gossip/enabled", "false")
     return config
 
 
@@ -82,9 +103,16 @@ class ZenohBus:
     """
 
     def __init__(
-        self, *, mode: str = "client", connect: Sequence[str] = (), listen: Sequence[str] = ()
+        self,
+        *,
+        mode: str = "client",
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+        config_file: str | Path | None = None,
     ) -> None:
-        self._session = zenoh.open(zenoh_config(mode=mode, connect=connect, listen=listen))
+        self._session = zenoh.open(
+            zenoh_config(mode=mode, connect=connect, listen=listen, config_file=config_file)
+        )
         self._lock = threading.Lock()
         self._publishers: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._handles: list[_Declared] = []

@@ -7,16 +7,19 @@ import threading
 from pathlib import Path
 from types import FrameType
 
-from common.telemetry.metrics import ReplayMetrics, serve
+from common.telemetry.metrics import serve
+from common.wire.metered import MeteredBus
 from common.wire.zenoh_bus import ZenohBus
 from services.replay.core import ReplayCore
 from services.replay.limiter import SamplesPerInsert
+from services.replay.metrics import ReplayMetrics
 from services.replay.service import ReplayService
 
 
 def run(
     *,
     connect: list[str],
+    bus_config: Path | None = None,
     run_name: str,
     folder: Path,
     capacity: int,
@@ -33,8 +36,8 @@ def run(
         None if samples_per_insert is None else SamplesPerInsert(samples_per_insert, min_size, tolerance)
     )
     core = ReplayCore(folder, capacity, limiter)
-    bus = ZenohBus(connect=connect)
     metrics = ReplayMetrics()
+    bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
     serve(metrics.registry, metrics_port, metrics_addr)
     service = ReplayService(bus, run_name, core, name=name, metrics=metrics)
     stop = threading.Event()

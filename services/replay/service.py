@@ -8,13 +8,13 @@ from collections import Counter
 import numpy as np
 
 from common.errors import WireError
-from common.telemetry.metrics import ReplayMetrics
 from common.wire import topics
 from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
 from common.wire.messages import SampleRequest, TransitionBatch
 from services.replay.core import ReplayCore
 from services.replay.limiter import RateLimitTimeout
+from services.replay.metrics import ReplayMetrics
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +72,6 @@ class ReplayService:
         self.metrics.rejected.labels(reason).inc()
 
     def _on_transitions(self, key: str, payload: bytes) -> None:
-        self.metrics.received_bytes.labels("transitions").inc(len(payload))
         try:
             batch = decode(payload, TransitionBatch)
         except WireError as exc:
@@ -105,7 +104,6 @@ class ReplayService:
                 self._waited[side] = total
 
     def _on_sample(self, payload: bytes) -> bytes:
-        self.metrics.received_bytes.labels("sample").inc(len(payload))
         try:
             request = decode(payload, SampleRequest)
         except WireError as exc:

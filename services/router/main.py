@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import signal
 import threading
 from collections.abc import Sequence
@@ -22,25 +21,15 @@ class RouterError(InstructioNetError, RuntimeError):
 
 
 def router_config(listen: Sequence[str], config_file: Path | None = None) -> zenoh.Config:
-    """The router's config: a user's zenoh config file as given (TLS, access control), or listen-only.
+    """The router's config: listen-only, or a user's zenoh config file (TLS, access control).
 
-    A file is used as it is, except that multicast scouting stays off unless the file turns it on,
-    so a router never announces itself on a network nobody asked it to.
+    A file is used as it is (`zenoh_config`): --listen replaces its endpoints when given, and
+    multicast scouting stays off unless the file turns it on.
     """
-    if config_file is None:
-        return zenoh_config(mode="router", listen=list(listen))
     try:
-        config = zenoh.Config.from_file(str(config_file))
-    except Exception as exc:  # the binding raises ZError (or ValueError) for unreadable and invalid files
-        raise RouterError(f"{config_file}: not a usable zenoh config ({exc})") from None
-    config.insert_json5("mode", '"router"')
-    if listen:
-        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    # The binding cannot tell a default from a setting, so look at the file: scouting stays off
-    # unless the file mentions multicast at all.
-    if "multicast" not in config_file.read_text(encoding="utf-8"):
-        config.insert_json5("scouting/multicast/enabled", "false")
-    return config
+        return zenoh_config(mode="router", listen=list(listen), config_file=config_file)
+    except ValueError as exc:
+        raise RouterError(str(exc)) from None
 
 
 def run(listen: Sequence[str], config_file: Path | None = None, ready: threading.Event | None = None) -> None:

@@ -1,0 +1,71 @@
+"""Policy weights on the wire: a model's state dict as raw tensors in `Weights`, and back (never pickled)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import torch
+
+from common.errors import WireError
+from common.policy.config import PolicyConfig
+from common.policy.network import InstructioNet
+from common.wire.messages import Weights
+
+
+def to_weights(model: InstructioNet, learner_run_id: str, policy_version: int) -> Weights:
+    """The model's parameters and buffers as CPU arrays; bfloat16 travels as float32 (numpy has none)."""
+    tensors = {}
+    for name, tensor in model.state_dict().items():
+        found = tensor.detach().to("cpu")
+        if found.dtype == torch.bfloat16:
+            found = found.float()
+        tensors[name] = found.numpy().copy()
+    return Weights(learner_run_id, policy_version, json.dumps(model.config.as_dict()), tensors)
+
+
+def policy_config(weights: Weights) -> PolicyConfig:
+    """The PolicyConfig the weights were trained with.
+
+    Raises:
+        WireError: ("bad_field") the config is not a PolicyConfig as JSON.
+    """
+    try:
+        return PolicyConfig(**json.loads(weights.config))
+    except (TypeError, ValueError) as exc:
+        raise WireError("bad_field", f"Weights.config is not a policy config: {exc}") from None
+
+
+def load_into(model: InstructioNet, weights: Weights) -> None:
+    """Copy the tensors into `model` (same architecture), in place, on the model's device and dtypes.
+
+    Raises:
+        WireError: ("bad_field") names or shapes that do not fit the model, or another architecture.
+    """
+    if policy_config(weights) != model.config:
+        raise WireError("bad_field", "these weights are of another policy config than the model's")
+    own = model.state_dict()
+    missing, extra = sorted(set(own) - set(weights.tensors)), sorted(set(weights.tensors) - set(own))
+    if missing or extra:
+        raise WireError(
+            "bad_field", f"weights do not fit the model: missing {missing[:3]}, extra {extra[:3]}"
+        )
+    for name, target in own.items():
+        array = np.asarray(weights.tensors[name])
+        if tuple(array.shape) != tuple(target.shape):
+            raise WireError(
+                "bad_field", f"weights {name!r} have shape {array.shape}, the model {tuple(target.shape)}"
+            )
+    with torch.no_grad():
+        for name, target in own.items():
+            target.copy_(
+                torch.tensor(np.asarray(weights.tensors[name]))
+            )  # a copy: decoded arrays are read-only
+
+
+def to_model(weights: Weights, device: torch.device | str = "cpu") -> InstructioNet:
+    """A new model built from the weights' config and loaded with them, in eval mode."""
+    model = InstructioNet(policy_config(weights)).to(device)
+    load_into(model, weights)
+    model.eval()
+    return model
