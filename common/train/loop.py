@@ -13,7 +13,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from common.bricks.catalog import catalog
 from common.env.break_and_make import BreakAndMakeEnv
+from common.env.config import EnvConfig
+from common.env.scenes import open_scenes
 from common.policy.act import LearnedPolicy
 from common.policy.batch import collate
 from common.policy.config import PolicyConfig, preset
@@ -29,6 +32,33 @@ from common.train.replay import ReplayStore
 
 _SAMPLING = 0x5A3
 """Second word of the replay-sampling generator's seed."""
+
+
+def policy_config_for(config: TrainConfig) -> PolicyConfig:
+    """The policy a run of `config` trains: its preset, heads sized to the dataset's palette and shapes.
+
+    Needs no env (the learner service has none): the palette is that of the scenes the run's env opens.
+
+    Raises:
+        ValueError: the preset reads images of another size than the run's env makes.
+    """
+    env = EnvConfig(dataset=config.dataset, split="train", **config.env)
+    scenes = (
+        open_scenes(path=env.dataset_path)
+        if env.dataset_path is not None
+        else open_scenes(env.dataset, env.dataset_seed)
+    )
+    found = preset(
+        config.policy,
+        **{
+            "num_colors": len(scenes.colors),
+            "num_shapes": catalog().max_class_id + 1,
+            **config.policy_overrides,
+        },
+    )
+    if found.image_size != env.image_size:
+        raise ValueError(f"the policy reads {found.image_size}px images, the env makes {env.image_size}px")
+    return found
 
 
 class Trainer:
@@ -67,19 +97,7 @@ class Trainer:
             )
             for _ in range(config.envs)
         ]
-        first = self.envs[0]
-        self.policy_config = preset(
-            config.policy,
-            **{
-                "num_colors": len(first.colors),
-                "num_shapes": first.max_class_id + 1,
-                **config.policy_overrides,
-            },
-        )
-        if self.policy_config.image_size != first.config.image_size:
-            raise ValueError(
-                f"the policy reads {self.policy_config.image_size}px images, the env makes others"
-            )
+        self.policy_config = policy_config_for(config)
         self.model = InstructioNet(self.policy_config).to(self.device)
         self.learner = Learner(self.model, config, self.device)
         self.policy = LearnedPolicy(self.model, self.device, sample=True)
