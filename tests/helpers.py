@@ -47,3 +47,25 @@ def stop(process: subprocess.Popen[str]) -> str:
     out, _ = process.communicate(timeout=30)
     assert process.returncode == 0, out
     return out
+
+
+def bad_payloads(valid: bytes, max_bytes: int) -> dict[str, bytes]:
+    """What a service must refuse on a key where `valid` is a good message: name -> payload.
+
+    Random bytes, the message truncated, its envelope with the next schema version, another message
+    type, and one byte over `max_bytes` (the service's decode limit for that key).
+    """
+    import msgpack
+
+    from common.wire.codec import decode, encode
+    from common.wire.messages import SCHEMA_VERSION, SampleRequest
+
+    envelope = msgpack.unpackb(valid, raw=False, strict_map_key=False)
+    assert decode(valid) is not None  # the good message really is good
+    return {
+        "random": bytes(range(251, 256)) + os.urandom(64),
+        "truncated": valid[: len(valid) // 2],
+        "schema_version": msgpack.packb({**envelope, "version": SCHEMA_VERSION + 1}),
+        "wrong_type": encode(SampleRequest("someone", 1)),  # a query payload no service subscribes to
+        "oversized": b"\x00" * (max_bytes + 1),
+    }

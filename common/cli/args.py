@@ -163,3 +163,10 @@ def connect_endpoints(args: argparse.Namespace) -> list[str]:
     if not found:
         raise InstructioNetError(f"give the router with --connect tcp/HOST:7447 or {CONNECT_ENV}")
     return found
+
+
+def service_logging() -> None:
+    """Log lines of a service to stderr, INFO and up, with time and source (its stdout keeps status lines)."""
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")

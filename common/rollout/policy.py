@@ -93,33 +93,63 @@ class RandomPolicy:
         return actions
 
 
+MIXTURE_UNITS = ("step", "episode")
+"""What one coin of the Mixture decides: one action, or a whole episode of one env slot."""
+
+
 class Mixture:
-    """The paper's alpha mixture: each action is the expert's with probability alpha, else `other`'s.
+    """The paper's alpha mixture: the expert acts with probability alpha, else `other`.
 
     Whoever acts, the expert's label is what a rollout records for supervision. `other` is asked only
     for the inputs it acts on, in one batch.
+
+    Per step (the paper's Algorithm 2), a coin is drawn for each action. Per episode, a coin is drawn
+    for each slot of the batch (an env of a pool, always in the same order) when it starts an episode,
+    and decides who acts for the whole episode; the caller says which slots started anew with
+    `restart` (EnvPool ticks keep slot order, and the actor calls it after each tick).
 
     Args:
         alpha: the expert's share, in [0, 1] (the paper's 0.75; 1 is behaviour cloning).
         other: the policy acting otherwise (the learner, or RandomPolicy for recovery tests).
         expert: the expert policy (default ExpertPolicy()).
+        unit: "step" or "episode".
     """
 
-    def __init__(self, alpha: float, other: Policy, expert: Policy | None = None) -> None:
+    def __init__(self, alpha: float, other: Policy, expert: Policy | None = None, unit: str = "step") -> None:
         if not 0.0 <= alpha <= 1.0:
             raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+        if unit not in MIXTURE_UNITS:
+            raise ValueError(f"the mixture's unit must be one of {', '.join(MIXTURE_UNITS)}, got {unit!r}")
         self.alpha = float(alpha)
         self.other = other
         self.expert = expert or ExpertPolicy()
+        self.unit = unit
+        self._coins: list[bool | None] = []
 
     @property
     def version(self) -> int:
         """The version of `other`, the policy being trained."""
         return self.other.version
 
+    def restart(self, slots: Sequence[int]) -> None:
+        """The episodes of these slots ended: their next actions draw a new coin (per episode only)."""
+        for slot in slots:
+            if slot < len(self._coins):
+                self._coins[slot] = None
+
+    def _use_expert(self, count: int, rng: np.random.Generator) -> list[bool]:
+        if self.unit == "step":
+            return list(rng.random(count) < self.alpha)
+        if len(self._coins) != count:
+            self._coins = [None] * count
+        fresh = [i for i, coin in enumerate(self._coins) if coin is None]
+        for i, draw in zip(fresh, rng.random(len(fresh)) < self.alpha, strict=True):
+            self._coins[i] = bool(draw)
+        return [bool(coin) for coin in self._coins]
+
     def act(self, batch: Sequence[PolicyInput], rng: np.random.Generator) -> list[dict[str, Any]]:
-        """A coin per input (drawn first, in order), then the expert's or the other's action."""
-        use_expert = rng.random(len(batch)) < self.alpha
+        """The coins (drawn first, in order), then the expert's or the other's action."""
+        use_expert = self._use_expert(len(batch), rng)
         mine = [item for item, e in zip(batch, use_expert, strict=True) if not e]
         theirs = iter(self.other.act(mine, rng) if mine else [])
         expert = iter(self.expert.act([item for item, e in zip(batch, use_expert, strict=True) if e], rng))

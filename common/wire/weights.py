@@ -12,6 +12,9 @@ from common.policy.config import PolicyConfig
 from common.policy.network import InstructioNet
 from common.wire.messages import Weights
 
+WEIGHTS_MAX_BYTES = 1 << 30
+"""The size limit of an encoded Weights message, sent or received: the paper model is about 253 MB."""
+
 
 def to_weights(model: InstructioNet, learner_run_id: str, policy_version: int) -> Weights:
     """The model's parameters and buffers as CPU arrays; bfloat16 travels as float32 (numpy has none)."""

@@ -84,3 +84,23 @@ def test_mixture_extremes(alpha: float, mode: Mode) -> None:
 def test_mixture_rejects_alpha_outside_the_unit_interval() -> None:
     with pytest.raises(ValueError, match="alpha"):
         Mixture(1.5, Counting())
+
+
+def test_a_per_episode_mixture_keeps_each_slots_coin_until_it_restarts() -> None:
+    mixture = Mixture(0.5, Counting(), unit="episode")
+    batch = [PolicyInput({}, _label(Mode.DONE)) for _ in range(64)]
+    rng = np.random.default_rng(2)
+    first = [a["mode"] for a in mixture.act(batch, rng)]
+    assert Mode.DONE in first and Mode.PUSH in first  # both kinds of slot
+    for _ in range(5):  # no episode ended: every slot keeps its actor
+        assert [a["mode"] for a in mixture.act(batch, rng)] == first
+    mixture.restart(range(64))
+    redrawn = [[a["mode"] for a in mixture.act(batch, rng)] for _ in range(2)]
+    assert redrawn[0] == redrawn[1] and redrawn[0] != first
+    mixture.restart([3])
+    assert [a["mode"] for a in mixture.act(batch, rng)][:3] == redrawn[0][:3]  # only slot 3 redraws
+
+
+def test_a_mixture_of_an_unknown_unit_is_refused() -> None:
+    with pytest.raises(ValueError, match="unit"):
+        Mixture(0.5, Counting(), unit="batch")

@@ -1,0 +1,111 @@
+"""`instructionet actor`: K envs and the expert acting with the newest weights, until Ctrl-C or SIGTERM."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+import uuid
+from pathlib import Path
+from types import FrameType
+
+import torch
+
+from common.env.break_and_make import BreakAndMakeEnv
+from common.rollout.pool import EnvPool
+from common.telemetry.metrics import serve
+from common.train.config import TrainConfig
+from common.wire.metered import MeteredBus
+from common.wire.zenoh_bus import ZenohBus
+from services.actor.core import ActorCore
+from services.actor.metrics import ActorMetrics
+from services.actor.outbox import Outbox
+from services.actor.service import ActorService
+
+log = logging.getLogger(__name__)
+
+
+def run(
+    *,
+    connect: list[str],
+    bus_config: Path | None,
+    run_name: str,
+    config: TrainConfig,
+    envs: int,
+    alpha: float,
+    unit: str,
+    batch_size: int,
+    name: str,
+    seed: int,
+    device: str = "cpu",
+    threads: int = 1,
+    status_every: float = 10.0,
+    metrics_port: int = 0,
+    metrics_addr: str = "127.0.0.1",
+) -> None:
+    """Act until SIGINT or SIGTERM; each start is a new actor run (its batches are numbered afresh)."""
+    torch.set_num_threads(threads)
+    actor_run_id = f"{name}-{uuid.uuid4().hex[:8]}"
+    pool = EnvPool(
+        [BreakAndMakeEnv(dataset=config.dataset, split="train", **config.env) for _ in range(envs)], seed=seed
+    )
+    core = ActorCore(pool, Outbox(actor_run_id), alpha=alpha, unit=unit, batch_size=batch_size, device=device)
+    metrics = ActorMetrics()
+    serve(metrics.registry, metrics_port, metrics_addr)
+    bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    service: ActorService | None = None
+    try:
+        service = ActorService(bus, run_name, core, metrics=metrics)
+        print(
+            f"actor {actor_run_id}: run {run_name!r}, {config.dataset}, {envs} envs, "
+            f"alpha {alpha} per {unit}, "
+            f"seed {seed}, policy version {core.policy_version}, connected to {', '.join(connect)}"
+            + (f", metrics on http://{metrics_addr}:{metrics_port}/metrics" if metrics_port else ""),
+            flush=True,
+        )
+        failed: list[BaseException] = []
+
+        def steps() -> None:
+            try:
+                service.run_until(stop)
+            except BaseException as exc:  # the stepping thread's error ends the process, after cleanup
+                failed.append(exc)
+                stop.set()
+
+        worker = threading.Thread(target=steps, name="actor-steps", daemon=True)
+        worker.start()
+        started, last = time.monotonic(), 0
+        while not stop.wait(status_every):
+            steps = core.steps
+            print(
+                f"actor {actor_run_id}: {steps} steps ({(steps - last) / status_every:.1f}/s), "
+                f"{core.episodes} episodes, {core.outbox.next_seq} batches sent, {len(core.outbox)} unacked, "
+                f"{core.outbox.resends} resends, policy version {core.policy_version}, "
+                f"rejected {dict(service.rejected)}",
+                flush=True,
+            )
+            last = steps
+        worker.join()
+        if failed:
+            raise failed[0]
+        seconds = time.monotonic() - started
+        print(
+            f"actor {actor_run_id}: stopped after {core.steps} steps in {seconds:.0f} s, "
+            f"{len(core.outbox)} batches left unacknowledged",
+            flush=True,
+        )
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if service is not None:
+            service.close()
+        bus.close()
+        for env in pool.envs:
+            env.close()

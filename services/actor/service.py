@@ -1,0 +1,168 @@
+"""The actor on the bus: transitions out until acknowledged, acks and weights in, bad messages counted."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+
+from common.errors import WireError
+from common.rollout.episode import Step
+from common.wire import topics
+from common.wire.bus import Bus, Handle
+from common.wire.codec import decode, encode
+from common.wire.messages import Ack, Weights
+from common.wire.weights import WEIGHTS_MAX_BYTES
+from services.actor.core import ActorCore
+from services.actor.metrics import ActorMetrics
+
+log = logging.getLogger(__name__)
+
+
+class ActorService:
+    """An ActorCore on any `Bus`.
+
+    Bus callbacks only decode and hand over (acks to a queue, the newest weights to a slot); the
+    stepping thread (`run_until` or `step`) applies them between ticks, so the outbox and the model are
+    touched by one thread only. A batch is published as it fills and resent by the outbox until its
+    Ack comes, so a replay that is down or restarting loses nothing; while the outbox is full the actor
+    waits (counted as blocked time) instead of stepping. On start it queries the learner's newest
+    weights once (a late joiner acts with the current policy at once), then follows the weights key.
+
+    Args:
+        bus: the session.
+        run: the training run's name (the key prefix).
+        core: the pool, mixture and outbox.
+        metrics: where the counters go.
+        weights_timeout: seconds the first weights query waits.
+        wait: seconds to sleep when blocked, before looking for acks again.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        run: str,
+        core: ActorCore,
+        *,
+        metrics: ActorMetrics | None = None,
+        weights_timeout: float = 5.0,
+        wait: float = 0.05,
+    ) -> None:
+        self.bus = bus
+        self.run = run
+        self.core = core
+        self.metrics = metrics or ActorMetrics()
+        self.wait = wait
+        self.rejected: Counter[str] = Counter()
+        """Messages refused, by reason (the codec's bounded reasons)."""
+        self._acks: queue.SimpleQueue[Ack] = queue.SimpleQueue()
+        self._weights: Weights | None = None
+        self._weights_lock = threading.Lock()
+        self._blocked_since: float | None = None
+        self._last_wait_log = 0.0
+        actor = core.outbox.actor_run_id
+        self._handles: list[Handle] = [
+            bus.subscribe(topics.acks(run, actor), self._on_ack),
+            bus.subscribe(topics.weights(run), self._on_weights),
+            bus.declare_token(topics.liveliness(run, "actor", actor)),
+        ]
+        for reply in bus.query(topics.weights_latest(run), timeout=weights_timeout):
+            self._on_weights(topics.weights_latest(run), reply)
+        if self._weights is None:
+            log.info("no weights from a learner yet: the expert acts until the first version arrives")
+
+    def _reject(self, key: str, exc: WireError) -> None:
+        self.rejected[exc.reason] += 1
+        self.metrics.rejected.labels(exc.reason).inc()
+        log.warning("rejected a message on %s: %s", key, exc)
+
+    def _on_ack(self, key: str, payload: bytes) -> None:
+        try:
+            self._acks.put(decode(payload, Ack))
+        except WireError as exc:
+            self._reject(key, exc)
+
+    def _on_weights(self, key: str, payload: bytes) -> None:
+        try:
+            weights = decode(payload, Weights, max_bytes=WEIGHTS_MAX_BYTES)
+        except WireError as exc:
+            self._reject(key, exc)
+            return
+        with self._weights_lock:  # the newest version wins; the stepping thread takes it
+            if self._weights is None or weights.policy_version > self._weights.policy_version:
+                self._weights = weights
+
+    def _apply(self) -> None:
+        """Acks into the outbox, and the newest weights into the core."""
+        while True:
+            try:
+                ack = self._acks.get_nowait()
+            except queue.Empty:
+                break
+            if self.core.outbox.ack(ack):
+                self.metrics.batches.labels("acked").inc()
+        with self._weights_lock:
+            weights, self._weights = self._weights, None
+        if weights is not None:
+            try:
+                loaded = self.core.load_weights(weights)
+            except WireError as exc:
+                self._reject(topics.weights(self.run), exc)
+                return
+            if loaded:
+                self.metrics.weights_loaded.inc()
+                log.info(
+                    "acting with policy version %d of %s", weights.policy_version, weights.learner_run_id
+                )
+
+    def step(self, now: float | None = None) -> bool:
+        """Apply what arrived, tick once and send; False when blocked on a full outbox (nothing stepped)."""
+        now = time.monotonic() if now is None else now
+        self._apply()
+        tick = self.core.tick(now)
+        for batch in tick.batches:
+            self.bus.publish(topics.transitions(self.run), encode(batch), reliable=True)
+            self.metrics.batches.labels("sent").inc()
+        for batch in self.core.outbox.due(now):
+            self.bus.publish(topics.transitions(self.run), encode(batch), reliable=True)
+            self.metrics.batches.labels("resent").inc()
+        self._count(tick.steps)
+        if tick.steps:
+            self._blocked_since = None
+            return True
+        if self._blocked_since is None:
+            self._blocked_since = now
+        elif now - self._last_wait_log >= 10.0:
+            self._last_wait_log = now
+            log.warning(
+                "waiting %.0f s for the replay to acknowledge %d batches (is it running?)",
+                now - self._blocked_since,
+                len(self.core.outbox),
+            )
+        return False
+
+    def _count(self, steps: list[Step]) -> None:
+        m = self.metrics
+        m.env_steps.inc(len(steps))
+        for step in steps:
+            m.expert_seconds.observe(step.expert_seconds)
+            if step.last:
+                m.episodes.inc()
+                m.early_terminations.inc(step.gave_up)
+        m.pending.set(len(self.core.outbox))
+        m.policy_version.set(self.core.policy_version)
+
+    def run_until(self, stop: threading.Event) -> None:
+        """Step until `stop` is set; while blocked, sleep `wait` seconds between looks."""
+        while not stop.is_set():
+            if not self.step():
+                started = time.monotonic()
+                stop.wait(self.wait)
+                self.metrics.blocked.inc(time.monotonic() - started)
+
+    def close(self) -> None:
+        """Undeclare everything (the liveliness token vanishes)."""
+        for handle in self._handles:
+            handle.close()
