@@ -19,6 +19,7 @@ COMMAND_GROUPS: tuple[str, ...] = (
     "common.cli.router",
     "common.cli.services",
     "common.cli.actor",
+    "common.cli.up",
     "common.cli.episode",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""

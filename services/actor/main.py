@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import signal
 import threading
 import time
@@ -23,7 +22,21 @@ from services.actor.metrics import ActorMetrics
 from services.actor.outbox import Outbox
 from services.actor.service import ActorService
 
-log = logging.getLogger(__name__)
+
+def _report(
+    stop: threading.Event, core: ActorCore, service: ActorService, actor_run_id: str, every: float
+) -> None:
+    last = 0
+    while not stop.wait(every):
+        steps = core.steps
+        print(
+            f"actor {actor_run_id}: {steps} steps ({(steps - last) / every:.1f}/s), "
+            f"{core.episodes} episodes, {core.outbox.next_seq} batches sent, {len(core.outbox)} unacked, "
+            f"{core.outbox.resends} resends, policy version {core.policy_version}, "
+            f"rejected {dict(service.rejected)}",
+            flush=True,
+        )
+        last = steps
 
 
 def run(
@@ -70,31 +83,16 @@ def run(
             + (f", metrics on http://{metrics_addr}:{metrics_port}/metrics" if metrics_port else ""),
             flush=True,
         )
-        failed: list[BaseException] = []
-
-        def steps() -> None:
-            try:
-                service.run_until(stop)
-            except BaseException as exc:  # the stepping thread's error ends the process, after cleanup
-                failed.append(exc)
-                stop.set()
-
-        worker = threading.Thread(target=steps, name="actor-steps", daemon=True)
-        worker.start()
-        started, last = time.monotonic(), 0
-        while not stop.wait(status_every):
-            steps = core.steps
-            print(
-                f"actor {actor_run_id}: {steps} steps ({(steps - last) / status_every:.1f}/s), "
-                f"{core.episodes} episodes, {core.outbox.next_seq} batches sent, {len(core.outbox)} unacked, "
-                f"{core.outbox.resends} resends, policy version {core.policy_version}, "
-                f"rejected {dict(service.rejected)}",
-                flush=True,
-            )
-            last = steps
-        worker.join()
-        if failed:
-            raise failed[0]
+        started = time.monotonic()
+        # The envs' EGL contexts belong to this thread, so it steps; a side thread prints the status.
+        reporter = threading.Thread(
+            target=_report,
+            args=(stop, core, service, actor_run_id, status_every),
+            name="actor-status",
+            daemon=True,
+        )
+        reporter.start()
+        service.run_until(stop)
         seconds = time.monotonic() - started
         print(
             f"actor {actor_run_id}: stopped after {core.steps} steps in {seconds:.0f} s, "

@@ -72,6 +72,7 @@ class ActorService:
             self._on_weights(topics.weights_latest(run), reply)
         if self._weights is None:
             log.info("no weights from a learner yet: the expert acts until the first version arrives")
+        self._apply()
 
     def _reject(self, key: str, exc: WireError) -> None:
         self.rejected[exc.reason] += 1

@@ -137,6 +137,11 @@ class ReplayCore:
         with self._store_lock:
             return self.store.sample(count, rng)
 
+    def release(self) -> None:
+        """Wake every insert and sample waiting in the rate limiter: they fail (nothing is stored)."""
+        if self.limiter is not None:
+            self.limiter.close()
+
     def close(self) -> None:
         """Close the journal."""
         self.journal.close()

@@ -43,6 +43,13 @@ class SamplesPerInsert:
         self.waited = {"insert": 0.0, "sample": 0.0}
         """Seconds each side has spent waiting (the services export them)."""
         self._cond = threading.Condition()
+        self._closed = False
+
+    def close(self) -> None:
+        """Wake every waiter with RateLimitTimeout, now and from now on (the service is stopping)."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
 
     def restore(self, inserts: int, samples: int) -> None:
         """Set the counters (after a restart, from the durable store)."""
@@ -85,6 +92,8 @@ class SamplesPerInsert:
         with self._cond:
             try:
                 while not ready():
+                    if self._closed:
+                        raise RateLimitTimeout(f"the rate limiter was closed while waiting for {what}")
                     left = deadline - time.monotonic()
                     if left <= 0:
                         raise RateLimitTimeout(

@@ -118,7 +118,8 @@ class ReplayService:
         return encode(drawn)
 
     def close(self) -> None:
-        """Undeclare everything and close the core's journal."""
+        """Undeclare everything and close the core's journal; waiting inserts and samples give up first."""
+        self.core.release()  # undeclaring waits for running callbacks, which may wait in the limiter
         for handle in self._handles:
             handle.close()
         self.core.close()

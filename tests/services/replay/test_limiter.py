@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -58,3 +59,24 @@ def test_restore_and_bad_settings() -> None:
     assert limiter.can_sample(2) and not limiter.can_sample(7)
     with pytest.raises(ValueError, match="ratio > 0"):
         SamplesPerInsert(ratio=0, min_size=1, tolerance=1)
+
+
+def test_closing_wakes_a_waiter_at_once_and_refuses_later_waits() -> None:
+    limiter = SamplesPerInsert(2.0, min_size=4, tolerance=0)
+    failed: list[str] = []
+
+    def wait() -> None:
+        try:
+            limiter.await_sample(1, timeout=30)
+        except RateLimitTimeout as exc:
+            failed.append(str(exc))
+
+    waiter = threading.Thread(target=wait)
+    started = time.monotonic()
+    waiter.start()
+    time.sleep(0.05)
+    limiter.close()
+    waiter.join(timeout=5)
+    assert time.monotonic() - started < 5 and failed and "closed" in failed[0]
+    with pytest.raises(RateLimitTimeout, match="closed"):
+        limiter.await_insert(100, timeout=30)

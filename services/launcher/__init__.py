@@ -1,0 +1,1 @@
+"""`instructionet up`: the whole system on one machine, as separate processes."""

@@ -1,0 +1,69 @@
+"""What `instructionet up` starts: every command line parses with the real parser, ports and limits follow."""
+
+from __future__ import annotations
+
+import io
+import socket
+from pathlib import Path
+
+import pytest
+
+from common.cli import build_parser
+from common.errors import InstructioNetError
+from common.train.config import TrainConfigError, train_preset
+from services.launcher.main import Launcher
+from services.launcher.plan import UpConfig, plan
+
+
+def test_every_service_gets_a_command_line_the_real_parser_accepts(tmp_path: Path) -> None:
+    processes = plan(UpConfig(out=tmp_path, actors=3, router_port=7000, metrics_base=8000, alpha=0.5, envs=2))
+    assert [p.name for p in processes] == [
+        "router",
+        "replay",
+        "learner",
+        "evaluator",
+        "actor0",
+        "actor1",
+        "actor2",
+    ]
+    parser = build_parser()
+    for process in processes:
+        args = parser.parse_args(process.args)
+        assert args.command == process.name.rstrip("0123456789")
+        assert process.log == tmp_path / "logs" / f"{process.name}.log"
+        if process.name != "router":
+            assert args.connect == ["tcp/127.0.0.1:7000"] and args.run == "up"
+            assert args.metrics_port == process.metrics_port
+    assert [p.metrics_port for p in processes] == [0, 8000, 8001, 8002, 8003, 8004, 8005]
+    actors = [parser.parse_args(p.args) for p in processes[4:]]
+    assert (
+        [a.seed for a in actors] == [0, 1, 2] and {a.alpha for a in actors} == {0.5} and actors[0].envs == 2
+    )
+    replay = parser.parse_args(processes[1].args)
+    assert replay.samples_per_insert == train_preset("rc2-cpu").samples_per_insert
+    assert replay.dir == tmp_path / "replay" and replay.capacity == train_preset("rc2-cpu").replay_size
+
+
+def test_a_zero_rate_turns_the_limiter_off_and_extra_arguments_reach_their_service(tmp_path: Path) -> None:
+    processes = plan(UpConfig(out=tmp_path, samples_per_insert=0, extra={"actor": ["--mixture", "episode"]}))
+    parser = build_parser()
+    assert parser.parse_args(processes[1].args).samples_per_insert is None
+    assert parser.parse_args(processes[-1].args).mixture == "episode"
+
+
+def test_bad_plans_are_refused_before_anything_starts(tmp_path: Path) -> None:
+    with pytest.raises(TrainConfigError, match="unknown training preset"):
+        plan(UpConfig(out=tmp_path, preset="rc99"))
+    with pytest.raises(ValueError, match="at least one actor"):
+        plan(UpConfig(out=tmp_path, actors=0))
+
+
+def test_a_port_in_use_is_named_and_nothing_starts(tmp_path: Path) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        launcher = Launcher(UpConfig(out=tmp_path / "run", metrics_base=port), io.StringIO())
+        with pytest.raises(InstructioNetError, match=f"port\\(s\\) {port} "):
+            launcher.start()
+    assert launcher.running == {} and not (tmp_path / "run").exists()

@@ -1,0 +1,45 @@
+"""Live progress: scrapes folded into figures and rates; a silent service is only a dash."""
+
+from __future__ import annotations
+
+from prometheus_client import CollectorRegistry, Counter, Gauge
+
+from common.telemetry.metrics import serve
+from services.launcher.progress import Progress, scrape, total
+from tests.helpers import free_port
+
+
+def test_a_scrape_reads_every_sample_and_an_absent_service_reads_as_nothing() -> None:
+    registry = CollectorRegistry()
+    Counter("inet_actor_env_steps", "steps", registry=registry).inc(12)
+    score = Gauge("inet_evaluator_score", "score", ["metric"], registry=registry)
+    score.labels("f1b").set(0.5)
+    score.labels("f1a").set(0.25)
+    port = free_port()
+    serve(registry, port)
+    found = scrape(f"http://127.0.0.1:{port}/metrics")
+    assert total(found, "inet_actor_env_steps_total") == 12
+    assert total(found, "inet_evaluator_score", metric="f1a") == 0.25 and total(found, "nothing") is None
+    assert scrape(f"http://127.0.0.1:{free_port()}/metrics") == {}
+
+
+def _samples(**values: float) -> dict[str, list[tuple[dict[str, str], float]]]:
+    return {name: [({}, value)] for name, value in values.items()}
+
+
+def test_figures_sum_the_actors_and_the_line_shows_rates() -> None:
+    progress = Progress()
+    scrapes = {
+        "actor0": _samples(inet_actor_env_steps_total=100),
+        "actor1": _samples(inet_actor_env_steps_total=50),
+        "learner": _samples(inet_learner_samples_total=640, inet_learner_policy_version=3),
+        "replay": {},
+    }
+    figures = progress.figures(scrapes)
+    assert figures["env_steps"] == 150 and figures["policy_version"] == 3 and "replay_size" not in figures
+    first = progress.line(figures, now=10.0)
+    assert "env steps 150 |" in first and "replay - held" in first and "policy v3" in first
+    scrapes["actor0"] = _samples(inet_actor_env_steps_total=300)
+    scrapes["learner"] = _samples(inet_learner_samples_total=1280, inet_learner_policy_version=4)
+    second = progress.line(progress.figures(scrapes), now=12.0)
+    assert "env steps 350 (100/s)" in second and "(320 samples/s)" in second

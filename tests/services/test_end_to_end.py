@@ -1,0 +1,84 @@
+"""`instructionet up` end to end on loopback: weights advance, every transition once, replayable evals."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from common.cli import main
+from common.wire.codec import decode
+from common.wire.messages import Transition
+from services.launcher.progress import scrape, total
+from services.replay.core import ReplayCore
+from tests.helpers import command, free_port
+
+pytestmark = [pytest.mark.slow, pytest.mark.egl]
+
+
+def _metric(url: str, name: str, **labels: str) -> float:
+    return total(scrape(url), name, **labels) or 0.0
+
+
+def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: Path) -> None:
+    out, base = tmp_path / "run", free_port()
+    up = command(
+        "up", "--out", str(out), "--actors", "2", "--envs", "2", "--router-port", str(free_port()),
+        "--metrics-base", str(base), "--samples-per-insert", "0", "--min-size", "64", "--publish-every", "1",
+        "--eval-every", "2", "--eval-episodes", "1",
+    )  # fmt: skip
+    try:
+        learner = f"http://127.0.0.1:{base + 1}/metrics"
+        actors = [f"http://127.0.0.1:{base + 3 + i}/metrics" for i in range(2)]
+        deadline = time.monotonic() + 240
+        while not (
+            _metric(learner, "inet_learner_policy_version") >= 3
+            and (out / "eval" / "results.csv").exists()
+            and list((out / "eval" / "mcap").glob("*.mcap"))
+        ):
+            assert up.poll() is None, up.communicate()[0]
+            assert time.monotonic() < deadline, "no 3 weight versions and an evaluation in time"
+            time.sleep(1)
+        alive = _metric(learner, "inet_actors_alive")
+        acked = [_metric(url, "inet_actor_batches_total", result="acked") for url in actors]
+    finally:
+        up.send_signal(signal.SIGINT)  # what Ctrl-C does
+        printed, _ = up.communicate(timeout=120)
+    assert up.returncode == 0, printed
+    assert alive == 2 and all(a > 0 for a in acked)
+    assert "evaluations (" in printed and "MCAP:" in printed and str(out / "logs") in printed
+    ports = json.loads((out / "ports.json").read_text())
+    assert set(ports["metrics"]) == {"replay", "learner", "evaluator", "actor0", "actor1"}
+
+    # Every transition an actor sent is in the replay once: per actor run, whole batches from seq 0
+    # with no gaps, no (episode, step) twice, and at least every batch the actor saw acknowledged.
+    core = ReplayCore(out / "replay", capacity=1 << 20)
+    held = core.store.state()["transitions"]
+    core.close()
+    by_source: Counter[str] = Counter()
+    steps = set()
+    for source, blob in held:
+        t = decode(blob, Transition)
+        steps.add((source, t.episode_id, t.index))
+        by_source[source] += 1
+    assert len(steps) == len(held) and len(by_source) == 2
+    for count, acked_batches in zip(sorted(by_source.values()), sorted(acked), strict=True):
+        assert count % 64 == 0 and count >= 64 * acked_batches
+
+    with open(out / "eval" / "results.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert rows and all(0 <= float(r["f1b"]) <= 1 for r in rows)
+    mcap = sorted((out / "eval" / "mcap").glob("*.mcap"))[0]
+    with open(mcap, "rb") as handle:
+        summary = make_reader(handle).get_summary()
+    assert summary is not None
+    schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert {"/action", "/expert", "/step", "/scores"} <= set(schemas)
+    assert schemas["/observation"] == schemas["/target"] == "foxglove.CompressedImage"
+    assert main(["episode", "replay", str(mcap)]) == 0
