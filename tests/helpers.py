@@ -7,6 +7,7 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Mapping, Sequence
 
 import pytest
 
@@ -30,14 +31,19 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def command(*args: str) -> subprocess.Popen[str]:
-    """`instructionet ARGS` as a separate process, stdout and stderr together, unbuffered."""
+def command(
+    *args: str, prefix: Sequence[str] = (), env: Mapping[str, str] | None = None
+) -> subprocess.Popen[str]:
+    """`instructionet ARGS` as a separate process, stdout and stderr together, unbuffered.
+
+    `prefix` runs it through another command (e.g. `ip netns exec NS`); `env` adds variables.
+    """
     return subprocess.Popen(
-        [sys.executable, "-m", "common.cli", *args],
+        [*prefix, sys.executable, "-m", "common.cli", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
     )
 
 

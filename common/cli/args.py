@@ -142,7 +142,7 @@ def run_name(args: argparse.Namespace) -> str:
 
 
 def bus_config(args: argparse.Namespace) -> Path | None:
-    """--bus-config, else $INET_BUS_CONFIG, else None; InstructioNetError for a file that is not there."""
+    """--bus-config, else $INET_BUS_CONFIG, else None; InstructioNetError for a missing or unusable file."""
     import os
 
     from common.errors import InstructioNetError
@@ -150,6 +150,13 @@ def bus_config(args: argparse.Namespace) -> Path | None:
     found = args.bus_config or (Path(os.environ[BUS_CONFIG_ENV]) if os.environ.get(BUS_CONFIG_ENV) else None)
     if found is not None and not found.is_file():
         raise InstructioNetError(f"--bus-config: no such file {str(found)!r}")
+    if found is not None:
+        from common.wire.zenoh_bus import zenoh_config
+
+        try:  # read once here, so that a broken file is an `error:` line before the service starts
+            zenoh_config(mode="peer", config_file=found)
+        except ValueError as exc:
+            raise InstructioNetError(f"--bus-config: {exc}") from None
     return found
 
 
