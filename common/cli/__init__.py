@@ -21,6 +21,7 @@ COMMAND_GROUPS: tuple[str, ...] = (
     "common.cli.actor",
     "common.cli.up",
     "common.cli.episode",
+    "common.cli.evaluator",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""
 

@@ -1,0 +1,181 @@
+"""The evaluator on the bus: weights in, an evaluation every V versions, reports out; bad input counted."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Protocol
+
+from common.errors import WireError
+from common.wire import topics
+from common.wire.bus import Bus, Handle
+from common.wire.codec import decode, encode
+from common.wire.messages import EvalReport, Weights
+from common.wire.weights import WEIGHTS_MAX_BYTES
+from services.evaluator.core import EvaluationCancelled
+from services.evaluator.metrics import EvaluatorMetrics
+
+log = logging.getLogger(__name__)
+
+
+class Evaluates(Protocol):
+    """What the service needs of its core (`EvaluatorCore`; tests pass a gated one)."""
+
+    @property
+    def last_version(self) -> int | None:
+        """The last version evaluated before this start (its results table's last row), or None."""
+
+    def evaluate(self, weights: Weights, stop: Callable[[], bool] | None = None) -> EvalReport:
+        """Evaluate one version (see EvaluatorCore.evaluate)."""
+
+
+class EvaluatorService:
+    """An evaluator core on any `Bus`.
+
+    The bus callback only decodes weights (a malformed message is rejected and counted by reason)
+    and keeps the newest version in one slot; a worker thread evaluates, so a slow evaluation never
+    holds up the bus. On start the worker asks the learner's `weights_latest` once (a late joiner
+    evaluates the current policy at once); then it evaluates the first version it gets and after
+    that each version at least `every` above the last one evaluated; versions that arrive during an
+    evaluation are superseded by the newest. Each report is published on the run's eval_reports key.
+    A restart on the same results table continues after its last row.
+
+    Args:
+        bus: the session.
+        run: the training run's name (the key prefix).
+        core: evaluates one Weights message.
+        every: V, the version step between evaluations.
+        name: this instance's name (its liveliness token).
+        metrics: where the counters go.
+        weights_timeout: seconds the start-up weights query waits.
+        max_bytes: the decode limit of a Weights message.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        run: str,
+        core: Evaluates,
+        *,
+        every: int = 1,
+        name: str = "evaluator",
+        metrics: EvaluatorMetrics | None = None,
+        weights_timeout: float = 5.0,
+        max_bytes: int = WEIGHTS_MAX_BYTES,
+    ) -> None:
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        self.bus = bus
+        self.run = run
+        self.core = core
+        self.every = every
+        self.metrics = metrics or EvaluatorMetrics()
+        self.weights_timeout = weights_timeout
+        self.max_bytes = max_bytes
+        self.rejected: Counter[str] = Counter()
+        """Messages refused, by reason (the codec's bounded reasons)."""
+        self.evaluations = 0
+        self.failures = 0
+        self.last_report: EvalReport | None = None
+        self.last_version: int | None = core.last_version
+        """The last version evaluated (also by an earlier run on the same results table)."""
+        self._pending: Weights | None = None
+        self._wake = threading.Condition()
+        self._closing = threading.Event()
+        self._subscription: Handle = bus.subscribe(topics.weights(run), self._on_weights)
+        self._token: Handle = bus.declare_token(topics.liveliness(run, "evaluator", name))
+        self._worker = threading.Thread(target=self._work, name=f"evaluator:{name}", daemon=True)
+        self._worker.start()
+
+    @property
+    def pending(self) -> int | None:
+        """The version waiting for its turn (None: none)."""
+        pending = self._pending
+        return None if pending is None else pending.policy_version
+
+    def _reject(self, key: str, exc: WireError) -> None:
+        self.rejected[exc.reason] += 1
+        self.metrics.rejected.labels(exc.reason).inc()
+        log.warning("rejected a message on %s: %s", key, exc)
+
+    def _on_weights(self, key: str, payload: bytes) -> None:
+        try:
+            weights = decode(payload, Weights, max_bytes=self.max_bytes)
+        except WireError as exc:
+            self._reject(key, exc)
+            return
+        version = weights.policy_version
+        with self._wake:
+            if self.last_version is not None and version <= self.last_version:
+                log.debug("ignored policy version %d: version %d was evaluated", version, self.last_version)
+                return
+            if self._pending is None or version > self._pending.policy_version:
+                self._pending = weights
+                self._wake.notify()
+
+    def _due(self) -> bool:
+        pending, last = self._pending, self.last_version
+        return pending is not None and (last is None or pending.policy_version >= last + self.every)
+
+    def _work(self) -> None:
+        key = topics.weights_latest(self.run)
+        for reply in self.bus.query(key, timeout=self.weights_timeout):
+            self._on_weights(key, reply)
+        while True:
+            with self._wake:
+                while not self._closing.is_set() and not self._due():
+                    self._wake.wait()
+                if self._closing.is_set():
+                    return
+                weights, self._pending = self._pending, None
+            assert weights is not None  # _due() holds
+            self._evaluate(weights)
+
+    def _evaluate(self, weights: Weights) -> None:
+        version = weights.policy_version
+        started = time.monotonic()
+        try:
+            report = self.core.evaluate(weights, stop=self._closing.is_set)
+        except WireError as exc:  # weights that decode but build no model
+            self._reject(topics.weights(self.run), exc)
+            return
+        except EvaluationCancelled as exc:
+            log.info("evaluation of policy version %d %s", version, exc)
+            return
+        except Exception:  # one version that cannot be evaluated must not end the service
+            self.failures += 1
+            self.metrics.failures.inc()
+            log.exception("evaluation of policy version %d failed", version)
+            return
+        seconds = time.monotonic() - started
+        with self._wake:
+            self.last_version = version
+            self.last_report = report
+            self.evaluations += 1
+        self.metrics.evaluated(report, seconds)
+        self.bus.publish(topics.eval_reports(self.run), encode(report), reliable=True)
+        log.info(
+            "policy version %d of %s: f1b %.3f f1e %.3f f1a %.3f aed %.3f over %d episodes in %.1f s",
+            version,
+            weights.learner_run_id,
+            report.f1b,
+            report.f1e,
+            report.f1a,
+            report.aed,
+            report.episodes,
+            seconds,
+        )
+
+    def close(self, timeout: float = 60.0) -> None:
+        """Stop receiving, let a running evaluation stop after its current episode, undeclare everything."""
+        self._subscription.close()
+        with self._wake:
+            self._closing.set()
+            self._wake.notify()
+        self._worker.join(timeout)
+        if self._worker.is_alive():
+            log.warning("the evaluation did not stop within %.0f s; leaving it", timeout)
+        self._token.close()
