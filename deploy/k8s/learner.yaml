@@ -1,0 +1,54 @@
+# The learner: one GPU (nvidia.com/gpu, the NVIDIA device plugin), the CUDA image (deploy/Dockerfile with
+# WHEELS=wheels-cuda), its checkpoint on a persistent volume so that a restart resumes with monotonic
+# versions. Recreate: two learners must never share the checkpoint.
+apiVersion: v1
+kind: PersistentVolumeClaim
+metadata:
+  name: learner-data
+  labels: {app.kubernetes.io/part-of: instructionet, app.kubernetes.io/component: learner}
+spec:
+  accessModes: [ReadWriteOnce]
+  resources:
+    requests: {storage: 10Gi}
+---
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: learner
+  labels: {app.kubernetes.io/part-of: instructionet, app.kubernetes.io/component: learner}
+spec:
+  replicas: 1
+  strategy: {type: Recreate}
+  selector:
+    matchLabels: {app.kubernetes.io/component: learner}
+  template:
+    metadata:
+      labels: {app.kubernetes.io/part-of: instructionet, app.kubernetes.io/component: learner}
+      annotations:
+        prometheus.io/scrape: "true"
+        prometheus.io/port: "9103"
+        prometheus.io/path: /metrics
+    spec:
+      containers:
+        - name: learner
+          image: instructionet:cuda
+          args: ["learner", "--preset", "rc2", "--dir", "/data/learner", "--device", "cuda",
+                 "--metrics-addr", "0.0.0.0", "--metrics-port", "9103"]
+          envFrom:
+            - configMapRef: {name: inet-bus}
+          ports:
+            - {name: metrics, containerPort: 9103, protocol: TCP}
+          resources:
+            requests: {cpu: "4", memory: 16Gi}
+            limits: {nvidia.com/gpu: 1}
+          volumeMounts:
+            - {name: data, mountPath: /data/learner}
+            - {name: zenoh, mountPath: /etc/instructionet/zenoh, readOnly: true}
+            - {name: tls, mountPath: /etc/instructionet/tls, readOnly: true}
+      volumes:
+        - name: data
+          persistentVolumeClaim: {claimName: learner-data}
+        - name: zenoh
+          configMap: {name: inet-zenoh, optional: true}
+        - name: tls
+          secret: {secretName: inet-tls-learner, optional: true}
