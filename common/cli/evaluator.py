@@ -42,6 +42,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--dataset", default=None, help="evaluate on this dataset (default: the preset's)")
     p.add_argument("--sample", action="store_true", help="sample every head (default: argmax)")
+    p.add_argument(
+        "--no-labels",
+        dest="labels",
+        action="store_false",
+        help="no expert labels in the MCAP logs (by default the expert labels every state it sees)",
+    )
     p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"), help="auto: cuda if any")
     p.add_argument(
         "--threads",
@@ -105,6 +111,7 @@ def _evaluator(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         every=args.every,
         sample=args.sample,
+        labels=args.labels,
         device=device,
         threads=args.threads,
         name=args.name,

@@ -59,12 +59,15 @@ def evaluate(
     env_options: dict[str, Any] | None = None,
     renderer: SceneRenderer | None = None,
     on_episode: Callable[[int, list[Step]], None] | None = None,
+    label: bool = False,
 ) -> list[EpisodeResult]:
     """Test scenes 0..episodes-1, episode i reset with seed i; the policy acts alone.
 
     With `expert_instructions` the expert plays the break phase (labels are computed only for that),
     and an expert that would give up in the make phase does not end the episode. `on_episode(i,
-    steps)` sees each episode's steps (the evaluator logs them to MCAP).
+    steps)` sees each episode's steps (the evaluator logs them to MCAP). With `label` the expert labels
+    every state too, for the log; the policy still acts alone (argmax scores are the same; the expert
+    draws from the episode's generator, so sampled heads draw differently).
     """
     env = BreakAndMakeEnv(renderer=renderer, dataset=dataset, split="test", **(env_options or {}))
     actor: Policy = ExpertBreaksPolicyMakes(policy) if expert_instructions else policy
@@ -73,7 +76,12 @@ def evaluate(
         for index in range(episodes):
             steps = list(
                 run_episode(
-                    env, actor, seed=index, index=index, label=expert_instructions, stop_on_give_up=False
+                    env,
+                    actor,
+                    seed=index,
+                    index=index,
+                    label=label or expert_instructions,
+                    stop_on_give_up=False,
                 )
             )
             if on_episode is not None:

@@ -108,16 +108,18 @@ class EvaluatorCore:
     """Evaluates policy versions: the policy alone on test scenes 0..episodes-1 of the run's dataset.
 
     Each `evaluate(weights)` builds (or reloads) the model from the message, runs the episodes with
-    `common.train.evaluate`, appends a row to `folder/results.csv`, writes every episode to
-    `folder/mcap/eval-v<version>.mcap` (the format of `instructionet eval --mcap`; written under a
-    temporary name and renamed, so a half-written file never has the final name) and returns the
-    paper's metric means as an EvalReport. No bus, no metrics: the service wraps it.
+    `common.train.evaluate` (the expert labelling every state for the log, unless `labels` is off),
+    appends a row to `folder/results.csv`, writes every episode to `folder/mcap/eval-v<version>.mcap`
+    (the format of `instructionet eval --mcap`; written under a temporary name and renamed, so a
+    half-written file never has the final name) and returns the paper's metric means as an
+    EvalReport. No bus, no metrics: the service wraps it.
 
     Args:
         config: the training preset (dataset, env options) the policy is evaluated on.
         folder: where results.csv and mcap/ go; a restart appends to the same table.
         episodes: test episodes per evaluation.
         sample: sample every head instead of taking its argmax.
+        labels: the expert labels every state for the log (the policy still acts alone).
         device: where inference runs.
         renderer: the env's renderer (None: the EGL renderer; tests pass a fake).
         preset: the preset's name, for the MCAP metadata.
@@ -131,6 +133,7 @@ class EvaluatorCore:
         *,
         episodes: int,
         sample: bool = False,
+        labels: bool = True,
         device: str | torch.device = "cpu",
         renderer: SceneRenderer | None = None,
         preset: str | None = None,
@@ -142,6 +145,7 @@ class EvaluatorCore:
         self.folder = Path(folder)
         self.episodes = episodes
         self.sample = sample
+        self.labels = labels
         self.device = torch.device(device)
         self.renderer = renderer
         self.preset = preset
@@ -197,6 +201,7 @@ class EvaluatorCore:
             "dataset": self.config.dataset,
             "split": "test",
             "sample": self.sample,
+            "labels": self.labels,
             "preset": self.preset,
             "config": self.config.as_dict(),
             "policy_config": json.loads(weights.config),
@@ -223,6 +228,7 @@ class EvaluatorCore:
                 env_options=self.config.env,
                 renderer=self.renderer,
                 on_episode=logged,
+                label=self.labels,
             )
         row = table(results)
         report = EvalReport(

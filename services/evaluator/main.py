@@ -29,6 +29,7 @@ def run(
     episodes: int,
     every: int = 1,
     sample: bool = False,
+    labels: bool = True,
     device: str = "cpu",
     threads: int = 1,
     name: str = "evaluator",
@@ -39,7 +40,14 @@ def run(
     """Serve until SIGINT or SIGTERM; results.csv in `folder` makes a restart continue after its last row."""
     torch.set_num_threads(threads)
     core = EvaluatorCore(
-        config, folder, episodes=episodes, sample=sample, device=device, preset=preset, run=run_name
+        config,
+        folder,
+        episodes=episodes,
+        sample=sample,
+        labels=labels,
+        device=device,
+        preset=preset,
+        run=run_name,
     )
     metrics = EvaluatorMetrics()
     bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
@@ -54,10 +62,11 @@ def run(
     try:
         service = EvaluatorService(bus, run_name, core, every=every, name=name, metrics=metrics)
         resumed = "" if core.last_version is None else f", resuming after version {core.last_version}"
+        acting = ("sampled" if sample else "argmax") + (", expert labels" if labels else "")
         print(
-            f"evaluator {name}: run {run_name!r}, {core.dataset}, {episodes} episodes "
-            f"({'sampled' if sample else 'argmax'}) every {every} versions, on {device}, results in "
-            f"{folder}{resumed}, connected to {', '.join(connect)}"
+            f"evaluator {name}: run {run_name!r}, {core.dataset}, {episodes} episodes ({acting}) "
+            f"every {every} versions, on {device}, results in {folder}{resumed}, "
+            f"connected to {', '.join(connect)}"
             + (f", metrics on http://{metrics_addr}:{metrics_port}/metrics" if metrics_port else ""),
             flush=True,
         )

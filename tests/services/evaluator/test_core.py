@@ -77,12 +77,14 @@ def test_an_evaluation_reports_appends_a_row_and_logs_replayable_episodes(
     assert run["policy_version"] == 3 and run["learner_run_id"] == "learner-test"
     assert run["run_id"] == f"{core.run_id}-v000003" and run["run"] == "t" and run["seed"] == 0
     assert run["dataset"] == "rc-2" and run["scene_ids"] == [0, 1] and run["episodes"] == 2
-    assert run["config"] == CONFIG.as_dict() and run["preset"] == "rc2-cpu" and run["sample"] is False
+    assert run["config"] == CONFIG.as_dict() and run["preset"] == "rc2-cpu"
+    assert run["sample"] is False and run["labels"] is True
     assert run["policy_config"] == json.loads(weights_of(3).config)
     assert [e.seed for e in log.episodes] == [0, 1] and all(e.policy_version == 3 for e in log.episodes)
     means = {m: sum(e.scores[m] for e in log.episodes) / 2 for m in ("f1b", "f1e", "f1a", "aed")}
     assert means == pytest.approx({m: getattr(report, m) for m in means}, abs=1e-4)
     recorded = [log.read(e.episode_index, images=False) for e in log.episodes]
+    assert all(step.label is not None for episode in recorded for step in episode.steps)  # expert labels
     assert all(r.reproduced for r in replay_episodes(recorded, renderer=FakeRenderer()))
 
 

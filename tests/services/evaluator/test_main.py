@@ -53,7 +53,8 @@ def test_the_evaluator_reports_a_version_and_logs_episodes_that_replay(
             *("--status-every", "0.5", "--metrics-port", str(port)),
         )
         processes.append(evaluator)
-        assert "1 episodes (argmax) every 1 versions" in _line(evaluator, "evaluator evaluator: run")
+        started = _line(evaluator, "evaluator evaluator: run")
+        assert "1 episodes (argmax, expert labels) every 1 versions" in started
         learner = ZenohBus(connect=[endpoint])
         reports: list[EvalReport] = []
         got = threading.Event()
@@ -76,7 +77,9 @@ def test_the_evaluator_reports_a_version_and_logs_episodes_that_replay(
             "0,learner-test,rc-2/test,1,"
         )
         path = folder / "mcap" / "eval-v000000.mcap"
-        (episode,) = EpisodeLogReader(path).episodes
+        log = EpisodeLogReader(path)
+        (episode,) = log.episodes
+        assert all(step.label is not None for step in log.read(0, images=False).steps)  # the expert's
         assert {m: getattr(report, m) for m in METRICS} == pytest.approx(episode.scores, abs=1e-4)
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as response:
             exposition = response.read()
