@@ -223,26 +223,78 @@ def test_tls_mounts_are_where_the_zenoh_templates_look() -> None:
     assert mentioned and mentioned <= templates, mentioned - templates
 
 
-def _compose_commands() -> Iterator[tuple[Path, str, dict[str, Any], list[str]]]:
-    """(file, service, its entry, argv) for every compose service that runs the instructionet image."""
-    for path in YAML_FILES:
-        if not path.name.startswith(("compose", "docker-compose")):
-            continue
-        for doc in _load(path):
-            for name, service in (doc.get("services") or {}).items():
-                command = service.get("command")
-                if command is None or str(service.get("image", IMAGE)).split(":")[0] != IMAGE:
-                    continue
-                yield path, name, service, shlex.split(command) if isinstance(command, str) else command
+def _interpolated(value: Any) -> Any:
+    """`value` with compose's ${NAME:-default}, ${NAME-default} and ${NAME} read in an empty environment."""
+    if isinstance(value, str):
+        value = re.sub(r"\$\{\w+(?::?-([^}]*))?\}", lambda m: m.group(1) or "", value)
+        return value.replace("$$", "$")
+    if isinstance(value, list):
+        return [_interpolated(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _interpolated(v) for k, v in value.items()}
+    return value
+
+
+def _compose_files() -> dict[str, dict[str, dict[str, Any]]]:
+    """Each compose file's services; an override (compose.X.yaml) is laid over compose.yaml, as in compose."""
+    base = DEPLOY / "compose.yaml"
+    loaded = {p.name: _interpolated(_load(p)[0]).get("services") or {} for p in DEPLOY.glob("compose*.yaml")}
+    merged = {}
+    for name, services in loaded.items():
+        under = {} if name == base.name else loaded.get(base.name, {})
+        merged[name] = {k: {**under.get(k, {}), **v} for k, v in {**under, **services}.items()}
+    return merged
+
+
+def _runs_instructionet(service: dict[str, Any]) -> bool:
+    return "command" in service and str(service.get("image", "")).split(":")[0] == IMAGE
+
+
+def _argv(service: dict[str, Any]) -> list[str]:
+    command = service["command"]
+    return shlex.split(command) if isinstance(command, str) else [str(c) for c in command]
+
+
+def _port(endpoint: str) -> tuple[str, int]:
+    match = re.fullmatch(r"tcp/([^:]+):(\d+)", endpoint)
+    assert match, endpoint
+    return match.group(1), int(match.group(2))
 
 
 def test_compose_commands_are_accepted_and_their_folders_are_volumes() -> None:
-    for path, name, service, argv in _compose_commands():
-        assert argv[0] in SERVICES or argv[0] == "up", f"{path.name} {name}: {argv}"
-        args = parse(argv)
-        folder = getattr(args, "dir", None)
-        if folder is not None:
-            targets = [
-                str(v).split(":")[1] if isinstance(v, str) else v["target"] for v in service["volumes"]
-            ]
-            assert any(str(folder) == t or str(folder).startswith(t + "/") for t in targets), (path, name)
+    files = _compose_files()
+    assert "compose.yaml" in files
+    for file, services in files.items():
+        ours = {name: service for name, service in services.items() if _runs_instructionet(service)}
+        assert set(ours) == set(SERVICES), f"{file}: {sorted(ours)}"
+        router = parse(_argv(ours["router"]))
+        (listen_host, listen_port) = _port(router.listen[0])
+        for name, service in ours.items():
+            argv = _argv(service)
+            assert argv[0] == name, f"{file} {name}: {argv}"
+            args = parse(argv)
+            folder = getattr(args, "dir", None)
+            if folder is not None:
+                targets = [v.split(":")[1] if isinstance(v, str) else v["target"] for v in service["volumes"]]
+                assert str(folder) in targets, f"{file} {name}: --dir {folder} is not a volume ({targets})"
+            if name != "router":
+                host, port = _port(service["environment"]["INET_CONNECT"])
+                assert port == listen_port, (
+                    f"{file} {name}: INET_CONNECT port {port}, router on {listen_port}"
+                )
+                assert host in (
+                    "router",
+                    listen_host,
+                ), f"{file} {name}: INET_CONNECT host {host} is not the router"
+
+
+def test_k8s_images_are_the_images_compose_builds() -> None:
+    built = {
+        str(s["image"]) for services in _compose_files().values() for s in services.values() if "image" in s
+    }
+    ours = {image for image in built if image.split(":")[0] == IMAGE}
+    assert f"{IMAGE}:latest" in ours
+    for _, container in _workloads():
+        image = container["image"]
+        # The CUDA variant is the same Dockerfile with WHEELS=wheels-cuda (deploy/README.md).
+        assert image in ours or image == f"{IMAGE}:cuda", image

@@ -49,7 +49,6 @@ def certs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def render(template: str, folder: Path, out: Path, cert: str | None = None, **replace: str) -> Path:
     """`template` with its placeholder folder pointing at `folder` (and client.* at `cert`.*)."""
     text = (ZENOH / template).read_text(encoding="utf-8")
-    assert PLACEHOLDER in text, f"{template} no longer names its certificates under {PLACEHOLDER}"
     if cert is not None:
         text = text.replace(f"{PLACEHOLDER}client.", f"{PLACEHOLDER}{cert}.")
     for old, new in replace.items():
@@ -71,14 +70,17 @@ def processes() -> Iterator[list[subprocess.Popen[str]]]:
             process.wait()
 
 
-def start_router(config: Path, processes: list[subprocess.Popen[str]]) -> tuple[str, int]:
+def start_router(
+    config: Path | None, processes: list[subprocess.Popen[str]], scheme: str = "tls"
+) -> tuple[str, int]:
     port = free_port()
-    router = command("router", "--config", str(config), "--listen", f"tls/127.0.0.1:{port}")
+    options = [] if config is None else ["--config", str(config)]
+    router = command("router", *options, "--listen", f"{scheme}/127.0.0.1:{port}")
     processes.append(router)
     assert router.stdout is not None
     line = router.stdout.readline()
     assert "listening on" in line, line + router.stdout.read()
-    return f"tls/127.0.0.1:{port}", port
+    return f"{scheme}/127.0.0.1:{port}", port
 
 
 def refused(connect: list[str], config: Path | None = None) -> bool:
@@ -133,8 +135,13 @@ def test_every_template_is_a_usable_zenoh_config() -> None:
         "router-mtls-acl.json5",
         "client-tls.json5",
         "client-mtls.json5",
+        "router-rack.json5",
     }
     for template in templates:
+        text = template.read_text(encoding="utf-8")
+        assert "tls: {" not in text or PLACEHOLDER in text, (
+            f"{template.name}: certificates not under {PLACEHOLDER}"
+        )
         if template.name.startswith("router-"):
             router_config(["tls/127.0.0.1:7447"], template)
         else:
@@ -241,6 +248,26 @@ def test_a_rack_router_relays_to_the_core_and_checks_its_own_clients(
 
 
 @pytest.mark.slow
+def test_a_plain_rack_router_relays_both_ways(tmp_path: Path, processes: list[subprocess.Popen[str]]) -> None:
+    core, core_port = start_router(None, processes, "tcp")
+    rack_config = render(
+        "router-rack.json5", tmp_path, tmp_path, **{"CORE-ROUTER-HOST:7447": f"127.0.0.1:{core_port}"}
+    )
+    rack, _ = start_router(rack_config, processes, "tcp")
+    at_core, at_rack = Inbox(), Inbox()
+    with ZenohBus(connect=[core]) as central, ZenohBus(connect=[rack]) as actor:
+        central.subscribe(topics.transitions(RUN), at_core)
+        actor.subscribe(topics.weights(RUN), at_rack)
+        wait_matched(actor, topics.transitions(RUN))
+        wait_matched(central, topics.weights(RUN))
+        actor.publish(topics.transitions(RUN), b"transitions")
+        central.publish(topics.weights(RUN), b"weights")
+        assert at_core.wait_for(b"transitions") and at_rack.wait_for(b"weights")
+    for router in processes:
+        stop(router)
+
+
+@pytest.mark.slow
 def test_tls_router_serves_tls_clients_only(
     certs: tuple[Path, Path], tmp_path: Path, processes: list[subprocess.Popen[str]]
 ) -> None:
@@ -266,6 +293,8 @@ def test_tls_router_serves_tls_clients_only(
     [
         ["replay", "--dir", "d"],
         ["actor"],
+        ["learner", "--dir", "d"],
+        ["evaluator", "--dir", "d"],
     ],
 )
 def test_a_broken_bus_config_is_a_clear_error(
