@@ -5,7 +5,9 @@ from __future__ import annotations
 import csv
 import json
 import signal
+import subprocess
 import time
+import urllib.request
 from collections import Counter
 from pathlib import Path
 
@@ -45,6 +47,10 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
             assert up.poll() is None, up.communicate()[0]
             assert time.monotonic() < deadline, "no 3 weight versions and an evaluation in time"
             time.sleep(1)
+        exports = {
+            name: urllib.request.urlopen(f"http://127.0.0.1:{base + i}/metrics", timeout=5).read()
+            for i, name in enumerate(["replay", "learner", "evaluator", "actor0", "actor1"])
+        }
         alive = _metric(learner, "inet_actors_alive")
         acked = [_metric(url, "inet_actor_batches_total", result="acked") for url in actors]
     finally:
@@ -52,6 +58,10 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
         printed, _ = up.communicate(timeout=120)
     assert up.returncode == 0, printed
     assert alive == 2 and all(a > 0 for a in acked)
+    for name, text in exports.items():  # Prometheus' own linter on every service's real /metrics
+        check = subprocess.run(["promtool", "check", "metrics"], input=text, capture_output=True)
+        assert check.returncode == 0, (name, check.stdout, check.stderr)
+        assert b"inet_bus_sent_bytes_total" in text and b"inet_bus_received_messages_total" in text, name
     assert "evaluations (" in printed and "MCAP:" in printed and str(out / "logs") in printed
     ports = json.loads((out / "ports.json").read_text())
     assert set(ports["metrics"]) == {"replay", "learner", "evaluator", "actor0", "actor1"}

@@ -1,0 +1,116 @@
+"""The pipeline through `instructionet up`: env steps/s into the replay, 1 and 2 actors; learner samples/s."""
+
+from __future__ import annotations
+
+import io
+import os
+import socket
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from bench.common import parse_args, report
+from services.launcher.main import Launcher
+from services.launcher.plan import UpConfig
+from services.launcher.progress import scrape, total
+
+PAPER_RIG_ENV_STEPS_PER_S = 46.0
+"""The paper's rig: about 46 env steps/s for 32 envs and one GPU (section 4)."""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _rates(launcher: Launcher, warmup: float, window: float, slice_s: float) -> tuple[float, float]:
+    """Median env steps/s into the replay and learner samples/s over `window` s, in slices, after warmup."""
+    urls = {p.name: p.metrics_url for p in launcher.processes if p.metrics_url}
+
+    def counters() -> tuple[float, float]:
+        return (
+            total(scrape(urls["replay"]), "inet_replay_inserts_total") or 0.0,
+            total(scrape(urls["learner"]), "inet_learner_samples_total") or 0.0,
+        )
+
+    deadline = time.monotonic() + 180
+    while counters()[1] == 0:  # the learner has trained: everything is up and flowing
+        if time.monotonic() > deadline or launcher.exited():
+            raise RuntimeError(
+                f"the pipeline did not start: {launcher.exited()}; see {launcher.config.out}/logs"
+            )
+        time.sleep(0.5)
+    time.sleep(warmup)
+    steps, samples = [], []
+    last, last_time = counters(), time.monotonic()
+    end = last_time + window
+    while time.monotonic() < end:
+        time.sleep(slice_s)
+        now, now_time = counters(), time.monotonic()
+        steps.append((now[0] - last[0]) / (now_time - last_time))
+        samples.append((now[1] - last[1]) / (now_time - last_time))
+        last, last_time = now, now_time
+    return statistics.median(steps), statistics.median(samples)
+
+
+def measure(actors: int, folder: Path, warmup: float, window: float, slice_s: float) -> tuple[float, float]:
+    """One `up` with `actors` actor processes: (env steps/s into the replay, learner samples/s)."""
+    config = UpConfig(
+        preset="rc2-cpu",
+        actors=actors,
+        out=folder / f"actors{actors}",
+        run=f"pipeline{actors}",
+        router_port=_free_port(),
+        metrics_base=_free_port(),  # the next few ports are almost always free too; `up` checks
+        alpha=0.75,
+        samples_per_insert=0,  # actors run free: this measures their throughput, not the limiter's
+        min_size=256,
+        eval_every=1_000_000,  # the evaluator scores version 0 once, then stays out of the way
+        eval_episodes=1,
+        device="cpu",
+    )
+    launcher = Launcher(config, io.StringIO())
+    try:
+        launcher.start()
+        return _rates(launcher, warmup, window, slice_s)
+    finally:
+        launcher.stop()
+
+
+def main() -> None:
+    """Run 1 actor, then 2 actors, each through its own `instructionet up`."""
+    args = parse_args(__doc__ or "", extra=None)
+    warmup, window, slice_s = (3.0, 8.0, 2.0) if args.quick else (15.0, 60.0, 5.0)
+    print(
+        f"instructionet up, rc2-cpu (tiny policy, 8 envs per actor), alpha 0.75, limiter off, "
+        f"learner on the CPU, {os.cpu_count()} cores; {window:g} s windows in {slice_s:g} s slices"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        one, samples_one = measure(1, Path(tmp), warmup, window, slice_s)
+        print(f"1 actor:  {one:.1f} env steps/s into the replay, learner {samples_one:.1f} samples/s")
+        two, samples_two = measure(2, Path(tmp), warmup, window, slice_s)
+        print(f"2 actors: {two:.1f} env steps/s into the replay, learner {samples_two:.1f} samples/s")
+    print(f"paper's rig: about {PAPER_RIG_ENV_STEPS_PER_S:g} env steps/s (32 envs, one GPU)")
+    report(
+        "pipeline",
+        {
+            "env_steps_per_s_1": round(one, 1),
+            "env_steps_per_s_2": round(two, 1),
+            "env_steps_2_vs_1": round(two / one, 3) if one else 0.0,
+            "learner_samples_per_s": round(statistics.median([samples_one, samples_two]), 1),
+            "env_steps_1_vs_paper_rig": round(one / PAPER_RIG_ENV_STEPS_PER_S, 3),
+        },
+        {
+            "env_steps_per_s_1": "env steps/s",
+            "env_steps_per_s_2": "env steps/s",
+            "env_steps_2_vs_1": "ratio",
+            "learner_samples_per_s": "samples/s",
+            "env_steps_1_vs_paper_rig": "ratio to 46 env steps/s",
+        },
+    )
+
+
+if __name__ == "__main__":
+    main()
