@@ -111,14 +111,14 @@ def test_an_actor_in_another_namespace_feeds_the_replay(boxes: tuple[Box, Box], 
             "--metrics-addr", central.address, "--metrics-port", "9102", prefix=central.exec,
         )  # fmt: skip
         started.append(replay)
-        assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
         actor = command(
             "actor", "--run", RUN, "--envs", "1", "--batch-size", "4", "--alpha", "1", "--seed", "0",
             "--metrics-addr", actor_box.address, "--metrics-port", "9105",
             prefix=actor_box.exec, env={"INET_CONNECT": endpoint},
         )  # fmt: skip
         started.append(actor)
-        deadline = time.monotonic() + 60
+        assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
+        deadline = time.monotonic() + 120  # generous: a loaded 2-core box starts a process slowly
         while _scrape(actor_box, central.address, 9102).get("inet_replay_inserts_total", 0) < 4:
             assert actor.poll() is None and time.monotonic() < deadline, actor.communicate(timeout=10)[0]
             time.sleep(0.5)

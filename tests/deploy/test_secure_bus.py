@@ -168,18 +168,18 @@ def test_mutual_tls_and_access_control_by_certificate(
         "--dir", str(tmp_path / "replay"), "--metrics-port", str(metrics),
     )  # fmt: skip
     processes.append(replay)
-    assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
     actor = command(
         "actor", "--connect", endpoint, "--bus-config", str(client["actor"]), "--run", RUN,
         "--envs", "1", "--batch-size", "4", "--alpha", "1", "--seed", "0", "--metrics-port", "0",
     )  # fmt: skip
     processes.append(actor)
+    assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
     observer, stranger = Inbox(), Inbox()
     evaluator = ZenohBus(connect=[endpoint], config_file=client["evaluator"])
     evaluator.subscribe(topics.transitions(RUN), observer)
     outsider = ZenohBus(connect=[endpoint], config_file=client["stranger"])  # our CA, a CN with no rights
     outsider.subscribe(topics.transitions(RUN), stranger)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 120  # generous: a loaded 2-core box starts a process slowly
     while inserted(metrics) < 4:  # one batch of 4
         assert actor.poll() is None and time.monotonic() < deadline, actor.communicate(timeout=10)[0]
         time.sleep(0.5)
