@@ -128,6 +128,28 @@ def inserted(port: int) -> float:
     )
 
 
+def test_make_certs_writes_v3_certificates_of_one_ca_and_refuses_bad_names(
+    certs: tuple[Path, Path], tmp_path: Path
+) -> None:
+    ours, other = certs
+
+    def openssl(*args: str | Path) -> str:
+        return subprocess.run(["openssl", *map(str, args)], check=True, capture_output=True, text=True).stdout
+
+    for name, cn in (("actor", "actor"), ("rack", "router")):
+        text = openssl("x509", "-in", ours / f"{name}.crt", "-noout", "-text")
+        assert "Version: 3" in text and "TLS Web Client Authentication" in text, text
+        assert f"CN = {cn}" in openssl("x509", "-in", ours / f"{name}.crt", "-noout", "-subject")
+        assert (ours / f"{name}.key").stat().st_mode & 0o077 == 0
+    assert "OK" in openssl("verify", "-CAfile", ours / "ca.crt", ours / "actor.crt", ours / "router.crt")
+    with pytest.raises(subprocess.CalledProcessError):
+        openssl("verify", "-CAfile", ours / "ca.crt", other / "actor.crt")
+    done = subprocess.run(
+        ["bash", str(MAKE_CERTS), str(tmp_path / "x"), "bad name"], capture_output=True, text=True
+    )
+    assert done.returncode == 2 and "must be letters" in done.stderr and not (tmp_path / "x").exists()
+
+
 def test_every_template_is_a_usable_zenoh_config() -> None:
     templates = sorted(ZENOH.glob("*.json5"))
     assert {t.name for t in templates} >= {
