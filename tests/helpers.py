@@ -58,20 +58,21 @@ def stop(process: subprocess.Popen[str]) -> str:
 def bad_payloads(valid: bytes, max_bytes: int) -> dict[str, bytes]:
     """What a service must refuse on a key where `valid` is a good message: name -> payload.
 
-    Random bytes, the message truncated, its envelope with the next schema version, another message
-    type, and one byte over `max_bytes` (the service's decode limit for that key).
+    Random bytes, the message truncated, its envelope with the next schema version, a message of
+    another type (an Ack, or a SampleRequest where `valid` is an Ack), and one byte over `max_bytes`
+    (the service's decode limit for that key).
     """
     import msgpack
 
     from common.wire.codec import decode, encode
-    from common.wire.messages import SCHEMA_VERSION, SampleRequest
+    from common.wire.messages import SCHEMA_VERSION, Ack, SampleRequest
 
     envelope = msgpack.unpackb(valid, raw=False, strict_map_key=False)
-    assert decode(valid) is not None  # the good message really is good
+    other = SampleRequest("someone", 1) if isinstance(decode(valid), Ack) else Ack("someone", 0, 1, False)
     return {
         "random": bytes(range(251, 256)) + os.urandom(64),
         "truncated": valid[: len(valid) // 2],
         "schema_version": msgpack.packb({**envelope, "version": SCHEMA_VERSION + 1}),
-        "wrong_type": encode(SampleRequest("someone", 1)),  # a query payload no service subscribes to
+        "wrong_type": encode(other),
         "oversized": b"\x00" * (max_bytes + 1),
     }

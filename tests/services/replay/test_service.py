@@ -15,7 +15,7 @@ from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import Step, run_episode
 from common.rollout.policy import ExpertPolicy
 from common.wire import topics
-from common.wire.codec import decode, encode
+from common.wire.codec import DEFAULT_MAX_BYTES, decode, encode
 from common.wire.convert import batch_from_steps
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import Ack, SampleBatch, SampleRequest
@@ -23,6 +23,7 @@ from services.replay.core import ReplayCore
 from services.replay.limiter import SamplesPerInsert
 from services.replay.service import ReplayService
 from tests.fakes import FakeRenderer
+from tests.helpers import bad_payloads
 
 RUN = "test"
 
@@ -114,3 +115,25 @@ def test_metrics_follow_what_the_service_did(tmp_path: Path, steps: list[Step]) 
     assert all(name.startswith("inet_") for name, _ in values if not name.startswith(("python_", "process_")))
     service.close()
     actor.close()
+
+
+def test_every_kind_of_bad_message_on_both_keys_is_refused_and_counted(
+    tmp_path: Path, steps: list[Step]
+) -> None:
+    network = InProcessNetwork()
+    service = ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path, 1000), sample_timeout=1)
+    client = InProcessBus(network)
+    good = encode(batch_from_steps("a", 0, steps[:4]))
+    bad = bad_payloads(good, DEFAULT_MAX_BYTES)
+    for payload in bad.values():
+        client.publish(topics.transitions(RUN), payload)
+    _wait(lambda: sum(service.rejected.values()) == len(bad))
+    assert dict(service.rejected) == {"not_msgpack": 2, "bad_version": 1, "wrong_type": 1, "too_large": 1}
+    for payload in bad_payloads(encode(SampleRequest("l", 2)), DEFAULT_MAX_BYTES).values():
+        assert client.query(topics.sample(RUN), payload, timeout=2) == []  # an error reply each
+    assert sum(service.rejected.values()) == 2 * len(bad)
+    client.publish(topics.transitions(RUN), good)  # and it still stores and serves
+    _wait(lambda: service.acked == 1)
+    assert len(client.query(topics.sample(RUN), encode(SampleRequest("l", 2)), timeout=5)) == 1
+    service.close()
+    client.close()
