@@ -25,8 +25,12 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _rates(launcher: Launcher, warmup: float, window: float, slice_s: float) -> tuple[float, float]:
-    """Median env steps/s into the replay and learner samples/s over `window` s, in slices, after warmup."""
+def _rates(launcher: Launcher, warmup: float, window: float, windows: int) -> tuple[float, float]:
+    """Median over `windows` windows of `window` s, after warmup: env steps/s into the replay, samples/s.
+
+    Each window's rate is its counters' difference over its length: the replay counts inserts in whole
+    batches of 64 and the learner in batches of 64 samples, so short slices would only count batches.
+    """
     urls = {p.name: p.metrics_url for p in launcher.processes if p.metrics_url}
 
     def counters() -> tuple[float, float]:
@@ -45,9 +49,8 @@ def _rates(launcher: Launcher, warmup: float, window: float, slice_s: float) -> 
     time.sleep(warmup)
     steps, samples = [], []
     last, last_time = counters(), time.monotonic()
-    end = last_time + window
-    while time.monotonic() < end:
-        time.sleep(slice_s)
+    for _ in range(windows):
+        time.sleep(window)
         now, now_time = counters(), time.monotonic()
         steps.append((now[0] - last[0]) / (now_time - last_time))
         samples.append((now[1] - last[1]) / (now_time - last_time))
@@ -55,7 +58,7 @@ def _rates(launcher: Launcher, warmup: float, window: float, slice_s: float) -> 
     return statistics.median(steps), statistics.median(samples)
 
 
-def measure(actors: int, folder: Path, warmup: float, window: float, slice_s: float) -> tuple[float, float]:
+def measure(actors: int, folder: Path, warmup: float, window: float, windows: int) -> tuple[float, float]:
     """One `up` with `actors` actor processes: (env steps/s into the replay, learner samples/s)."""
     config = UpConfig(
         preset="rc2-cpu",
@@ -74,7 +77,7 @@ def measure(actors: int, folder: Path, warmup: float, window: float, slice_s: fl
     launcher = Launcher(config, io.StringIO())
     try:
         launcher.start()
-        return _rates(launcher, warmup, window, slice_s)
+        return _rates(launcher, warmup, window, windows)
     finally:
         launcher.stop()
 
@@ -82,15 +85,15 @@ def measure(actors: int, folder: Path, warmup: float, window: float, slice_s: fl
 def main() -> None:
     """Run 1 actor, then 2 actors, each through its own `instructionet up`."""
     args = parse_args(__doc__ or "", extra=None)
-    warmup, window, slice_s = (3.0, 8.0, 2.0) if args.quick else (15.0, 60.0, 5.0)
+    warmup, window, windows = (3.0, 10.0, 1) if args.quick else (15.0, 20.0, 3)
     print(
         f"instructionet up, rc2-cpu (tiny policy, 8 envs per actor), alpha 0.75, limiter off, "
-        f"learner on the CPU, {os.cpu_count()} cores; {window:g} s windows in {slice_s:g} s slices"
+        f"learner on the CPU, {os.cpu_count()} cores; median of {windows} window(s) of {window:g} s"
     )
     with tempfile.TemporaryDirectory() as tmp:
-        one, samples_one = measure(1, Path(tmp), warmup, window, slice_s)
+        one, samples_one = measure(1, Path(tmp), warmup, window, windows)
         print(f"1 actor:  {one:.1f} env steps/s into the replay, learner {samples_one:.1f} samples/s")
-        two, samples_two = measure(2, Path(tmp), warmup, window, slice_s)
+        two, samples_two = measure(2, Path(tmp), warmup, window, windows)
         print(f"2 actors: {two:.1f} env steps/s into the replay, learner {samples_two:.1f} samples/s")
     print(f"paper's rig: about {PAPER_RIG_ENV_STEPS_PER_S:g} env steps/s (32 envs, one GPU)")
     report(
