@@ -18,6 +18,8 @@ import zenoh
 from prometheus_client.parser import text_string_to_metric_families
 
 from common.wire import topics
+from common.wire.codec import decode, encode
+from common.wire.messages import SampleBatch, SampleRequest
 from common.wire.zenoh_bus import ZenohBus, zenoh_config
 from services.router.main import router_config
 from tests.helpers import command, fails, free_port, stop
@@ -116,16 +118,17 @@ def wait_matched(bus: ZenohBus, key: str) -> None:
         time.sleep(0.05)
 
 
-def inserted(port: int) -> float:
+def counter(port: int, name: str, **labels: str) -> float:
+    """The value of counter `name` (with `labels`) on 127.0.0.1:port/metrics; 0 while absent."""
     with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=5) as response:
         text = response.read().decode()
-    return next(
+    found = [
         s.value
         for f in text_string_to_metric_families(text)
-        if f.name == "inet_replay_inserts"
         for s in f.samples
-        if s.name.endswith("_total")
-    )
+        if s.name == f"{name}_total" and s.labels == labels
+    ]
+    return found[0] if found else 0.0
 
 
 def test_make_certs_writes_v3_certificates_of_one_ca_and_refuses_bad_names(
@@ -184,15 +187,15 @@ def test_mutual_tls_and_access_control_by_certificate(
     assert refused([endpoint], render("client-mtls.json5", other, tmp_path, "actor"))
 
     # An authorised actor's transitions reach an authorised replay (both the real commands).
-    metrics = free_port()
+    metrics, actor_metrics = free_port(), free_port()
     replay = command(
         "replay", "--connect", endpoint, "--bus-config", str(client["replay"]), "--run", RUN,
         "--dir", str(tmp_path / "replay"), "--metrics-port", str(metrics),
     )  # fmt: skip
     processes.append(replay)
     actor = command(
-        "actor", "--connect", endpoint, "--bus-config", str(client["actor"]), "--run", RUN,
-        "--envs", "1", "--batch-size", "4", "--alpha", "1", "--seed", "0", "--metrics-port", "0",
+        "actor", "--connect", endpoint, "--bus-config", str(client["actor"]), "--run", RUN, "--envs", "1",
+        "--batch-size", "4", "--alpha", "1", "--seed", "0", "--metrics-port", str(actor_metrics),
     )  # fmt: skip
     processes.append(actor)
     assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
@@ -202,14 +205,23 @@ def test_mutual_tls_and_access_control_by_certificate(
     outsider = ZenohBus(connect=[endpoint], config_file=client["stranger"])  # our CA, a CN with no rights
     outsider.subscribe(topics.transitions(RUN), stranger)
     deadline = time.monotonic() + 120  # generous: a loaded 2-core box starts a process slowly
-    while inserted(metrics) < 4:  # one batch of 4
+    # One batch of 4 stored, and its ack back at the actor (the replay may publish acks, the actor get them).
+    while (
+        counter(metrics, "inet_replay_inserts") < 4
+        or counter(actor_metrics, "inet_actor_batches", result="acked") < 1
+    ):
         assert actor.poll() is None and time.monotonic() < deadline, actor.communicate(timeout=10)[0]
         time.sleep(0.5)
     assert observer.payloads and not stranger.payloads
 
+    # The learner's certificate gets samples from the replay; an unlisted CN's query reaches nobody.
+    learner = ZenohBus(connect=[endpoint], config_file=client["learner"])
+    (reply,) = learner.query(topics.sample(RUN), encode(SampleRequest("learner-test", 2)), timeout=10)
+    assert len(decode(reply, SampleBatch).transitions) == 2
+    assert outsider.query(topics.sample(RUN), encode(SampleRequest("stranger", 2)), timeout=2) == []
+
     # Only the learner's certificate publishes weights and answers for the latest ones.
     forger = ZenohBus(connect=[endpoint], config_file=client["actor"])
-    learner = ZenohBus(connect=[endpoint], config_file=client["learner"])
     weights = Inbox()
     evaluator.subscribe(topics.weights(RUN), weights)
     wait_matched(learner, topics.weights(RUN))
