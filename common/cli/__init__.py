@@ -18,6 +18,7 @@ COMMAND_GROUPS: tuple[str, ...] = (
     "common.cli.train",
     "common.cli.router",
     "common.cli.services",
+    "common.cli.learner",
     "common.cli.actor",
     "common.cli.up",
     "common.cli.episode",

@@ -1,0 +1,206 @@
+"""The learner service on the bus: samples pulled and trained on, weights published, bad replies counted."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+
+from common.errors import WireError
+from common.wire import topics
+from common.wire.bus import Bus, Handle
+from common.wire.codec import decode, encode
+from common.wire.messages import SampleBatch, SampleRequest, WeightsAnnouncement
+from common.wire.weights import WEIGHTS_MAX_BYTES
+from services.learner.core import LearnerCore
+from services.learner.metrics import LOSS_HEADS, LearnerMetrics
+
+log = logging.getLogger(__name__)
+
+RATE_WINDOW = 5.0
+"""Seconds over which inet_learner_samples_per_second is measured."""
+
+
+class LearnerService:
+    """Asks the replay for batches, trains on them, and publishes weights, over any `Bus`.
+
+    Each round queries `inet/<run>/replay/sample` with a SampleRequest of `batch_size`; a reply that
+    does not decode or cannot be trained on is counted in `rejected[reason]` and logged, and no reply
+    (the replay is away, empty or rate-limited) means waiting `backoff` seconds, doubling up to
+    `max_backoff`, then asking again. Every `publish_every` steps (and once at the start) the weights
+    go out on `inet/<run>/weights/data` with a WeightsAnnouncement on `.../weights/announce`; the
+    `.../weights/latest` queryable answers any payload with the newest encoded Weights. A liveliness
+    token announces the learner; the actors' tokens are counted.
+
+    Args:
+        bus: the session.
+        run: the training run's name (the key prefix).
+        core: the model, optimiser, counters and checkpoint.
+        name: this learner's name (its liveliness token).
+        batch_size: transitions per request (default: the preset's).
+        query_timeout: seconds a sample query waits (longer than the replay's own wait, so that a
+            rate-limited replay's answer is not lost on the way).
+        backoff, max_backoff: the first and the longest wait after a round without a batch.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        run: str,
+        core: LearnerCore,
+        *,
+        name: str = "learner",
+        batch_size: int | None = None,
+        query_timeout: float = 15.0,
+        backoff: float = 0.5,
+        max_backoff: float = 5.0,
+        metrics: LearnerMetrics | None = None,
+    ) -> None:
+        self.bus = bus
+        self.run = run
+        self.core = core
+        self.batch_size = batch_size or core.config.batch_size
+        self.query_timeout = query_timeout
+        self.backoff = backoff
+        self.max_backoff = max_backoff
+        self.metrics = metrics or LearnerMetrics()
+        self.rejected: Counter[str] = Counter()
+        """Replies refused, by reason (bounded: the codec's reasons)."""
+        self.idle_rounds = 0
+        """Rounds that trained on nothing (no answer, an empty replay, rejected replies)."""
+        self.why = ""
+        """Why the last round without training had none (for the log line)."""
+        self.published = 0
+        self.blocked_seconds = 0.0
+        self.figures: dict[str, float] = {}
+        """The last step's figures (loss, loss/HEAD, accuracy/HEAD, grad_norm, lr, policy_lag_versions)."""
+        self.samples_per_second = 0.0
+        self._rate_mark = (time.monotonic(), core.samples)
+        self._actors: set[str] = set()
+        self._actors_lock = threading.Lock()
+        self._latest = b""
+        self._publish()  # the initial (or restored) version, so weights_latest always has an answer
+        self._handles: list[Handle] = [
+            bus.declare_queryable(topics.weights_latest(run), self._on_latest),
+            bus.declare_token(topics.liveliness(run, "learner", name)),
+            bus.subscribe_liveliness(topics.liveliness_all(run, "actor"), self._on_actor),
+        ]
+
+    @property
+    def actors_alive(self) -> int:
+        """Actors whose liveliness token is present."""
+        with self._actors_lock:
+            return len(self._actors)
+
+    # -- the loop --------------------------------------------------------------------------------
+
+    def serve(self, stop: threading.Event) -> None:
+        """Train until `stop` is set; never blocks longer than one query timeout or one backoff."""
+        wait = self.backoff
+        while not stop.is_set():
+            if self.round():
+                wait = self.backoff
+                continue
+            log.warning("%s; asking the replay again in %.1f s", self.why, wait)
+            start = time.monotonic()
+            stop.wait(wait)
+            self._blocked(time.monotonic() - start)
+            wait = min(2 * wait, self.max_backoff)
+
+    def round(self) -> bool:
+        """Ask for one batch, train on it, publish and checkpoint when due; whether it trained."""
+        start = time.monotonic()
+        batch = self._fetch()
+        self._blocked(time.monotonic() - start)
+        if batch is None:
+            self.idle_rounds += 1
+            return False
+        try:
+            figures = self.core.step(batch)
+        except WireError as exc:
+            self._reject(exc.reason, exc)
+            self.why = f"a sample batch was rejected ({exc.reason})"
+            self.idle_rounds += 1
+            return False
+        self._export(figures, len(batch.transitions))
+        if self.core.should_publish:
+            self._publish()
+        if self.core.should_checkpoint:
+            self.core.save()
+        return True
+
+    def _fetch(self) -> SampleBatch | None:
+        request = encode(SampleRequest(self.core.learner_run_id, self.batch_size))
+        replies = self.bus.query(topics.sample(self.run), request, timeout=self.query_timeout)
+        self.why = f"no replay answered a sample query within {self.query_timeout:g} s"
+        for reply in replies:
+            try:
+                batch = decode(reply, SampleBatch)
+            except WireError as exc:
+                self._reject(exc.reason, exc)
+                self.why = f"a sample reply was rejected ({exc.reason})"
+                continue
+            if batch.transitions:
+                return batch
+            self.why = "the replay holds no transitions yet"
+        return None
+
+    def _reject(self, reason: str, exc: Exception) -> None:
+        self.rejected[reason] += 1
+        self.metrics.rejected.labels(reason).inc()
+        log.warning("rejected a sample reply: %s", exc)
+
+    def _blocked(self, seconds: float) -> None:
+        self.blocked_seconds += seconds
+        self.metrics.blocked.inc(seconds)
+
+    # -- weights and metrics ---------------------------------------------------------------------
+
+    def _publish(self) -> None:
+        weights = self.core.publish()
+        data = encode(weights, max_bytes=WEIGHTS_MAX_BYTES)
+        self._latest = data  # before the announcement: whoever hears it and asks gets these
+        self.bus.publish(topics.weights(self.run), data, reliable=True)
+        announcement = WeightsAnnouncement(weights.learner_run_id, weights.policy_version, len(data))
+        self.bus.publish(topics.weights_announce(self.run), encode(announcement), reliable=True)
+        self.published += 1
+        self.metrics.weights_published.inc()
+        self.metrics.policy_version.set(weights.policy_version)
+        log.info("published policy version %d (%d bytes)", weights.policy_version, len(data))
+
+    def _on_latest(self, payload: bytes) -> bytes:
+        return self._latest
+
+    def _on_actor(self, key: str, alive: bool) -> None:
+        try:
+            _, instance = topics.parse_liveliness(self.run, key)
+        except ValueError as exc:
+            log.warning("ignored a liveliness key: %s", exc)
+            return
+        with self._actors_lock:
+            (self._actors.add if alive else self._actors.discard)(instance)
+            self.metrics.actors_alive.set(len(self._actors))
+
+    def _export(self, figures: dict[str, float], samples: int) -> None:
+        self.figures = figures
+        m = self.metrics
+        m.train_steps.inc()
+        m.samples.inc(samples)
+        for head in LOSS_HEADS:
+            name = "loss" if head == "total" else f"loss/{head}"
+            if name in figures:
+                m.loss.labels(head).set(figures[name])
+        m.policy_lag.set(figures["policy_lag_versions"])
+        now = time.monotonic()
+        since, before = self._rate_mark
+        if now - since >= RATE_WINDOW:
+            self.samples_per_second = (self.core.samples - before) / (now - since)
+            m.samples_per_second.set(self.samples_per_second)
+            self._rate_mark = (now, self.core.samples)
+
+    def close(self) -> None:
+        """Checkpoint, then undeclare everything (call once the loop has stopped)."""
+        self.core.save()
+        for handle in self._handles:
+            handle.close()

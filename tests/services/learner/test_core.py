@@ -1,0 +1,112 @@
+"""The learner core: steps train, versions count publications, a restart resumes and never goes down."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from common.errors import WireError
+from common.policy.network import HEADS
+from common.train import checkpoint
+from common.train.checkpoint import CheckpointError
+from common.wire.messages import SampleBatch
+from common.wire.weights import to_model
+from services.learner.core import PUBLISHED, LearnerCore, LearnerError, resolve_device
+
+Sampler = Callable[..., SampleBatch]
+"""The conftest's `sample` fixture: sample(count, start=0, acted_by=0)."""
+
+
+def _weights(core: LearnerCore) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in core.model.state_dict().items()}
+
+
+def test_steps_train_and_versions_count_publications(tmp_path: Path, sample: Sampler) -> None:
+    core = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=2, checkpoint_every=100)
+    assert core.should_publish and not core.resumed and core.learner_run_id.startswith("learner-")
+    first = core.publish()
+    assert (first.policy_version, first.learner_run_id) == (0, core.learner_run_id)
+    before = _weights(core)
+    figures = core.step(sample(4, acted_by=0))
+    assert not core.should_publish  # 1 step of 2
+    figures = core.step(sample(4, start=4, acted_by=0))
+    after = _weights(core)
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    assert (core.train_steps, core.samples) == (2, 8)
+    assert {"loss", "grad_norm", "lr"} | {f"loss/{h}" for h in HEADS} <= set(figures)
+    assert core.should_publish
+    second = core.publish()
+    assert second.policy_version == 1 and not core.should_publish
+    for name, value in to_model(second).state_dict().items():  # what goes out is the trained model
+        torch.testing.assert_close(value, after[name])
+    lag = core.step(sample(4, acted_by=0))["policy_lag_versions"]
+    assert lag == 1.0  # version 1 published, the batch acted by version 0
+    assert json.loads((tmp_path / PUBLISHED).read_text())["policy_version"] == 1
+
+
+def test_a_restart_resumes_and_never_publishes_a_lower_version(tmp_path: Path, sample: Sampler) -> None:
+    first = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
+    seen = [first.publish().policy_version]
+    for step in range(3):
+        first.step(sample(2, start=2 * step))
+        assert first.should_publish
+        seen.append(first.publish().policy_version)
+        if first.should_checkpoint:
+            first.save()
+            saved = _weights(first)
+    assert seen == [0, 1, 2, 3]
+    # Killed after publishing version 3 at step 3; the checkpoint is of step 2 (version 2).
+    second = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
+    assert second.resumed and second.learner_run_id != first.learner_run_id
+    assert (second.train_steps, second.samples, second.learner.steps) == (2, 4, 2)
+    for name, value in _weights(second).items():
+        torch.testing.assert_close(value, saved[name])
+    assert second.should_publish
+    assert second.publish().policy_version == 3  # the restored weights, under the highest version seen
+    second.step(sample(2))
+    assert second.publish().policy_version == 4
+    second.save()  # a clean stop
+    third = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
+    assert (third.train_steps, third.policy_version) == (3, 4)
+
+
+def test_another_presets_or_a_foreign_checkpoint_is_refused(tmp_path: Path) -> None:
+    LearnerCore("rc2-cpu", tmp_path / "a", device="cpu").save()
+    with pytest.raises(CheckpointError, match="preset 'rc2-cpu', not 'rc4-cpu'.*another --dir"):
+        LearnerCore("rc4-cpu", tmp_path / "a", device="cpu")
+    checkpoint.save(tmp_path / "b", {"model": {}}, {})  # e.g. a one-process Trainer's checkpoint
+    with pytest.raises(CheckpointError, match="not a learner checkpoint"):
+        LearnerCore("rc2-cpu", tmp_path / "b", device="cpu")
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / PUBLISHED).write_text("{not json")
+    with pytest.raises(CheckpointError, match=PUBLISHED):
+        LearnerCore("rc2-cpu", tmp_path / "c", device="cpu")
+
+
+def test_a_batch_that_cannot_be_trained_on_is_refused_uncounted(tmp_path: Path, sample: Sampler) -> None:
+    core = LearnerCore("rc2-cpu", tmp_path, device="cpu")
+    good = sample(2)
+    empty = SampleBatch((), (), 0, 0)
+    bad_label = replace(good, transitions=(replace(good.transitions[0], shape=10_000), good.transitions[1]))
+    bad_image = replace(good, transitions=(replace(good.transitions[0], image=b"not zstd"),))
+    for batch, expected in ((empty, "empty"), (bad_label, "shape"), (bad_image, "zstd")):
+        with pytest.raises(WireError, match=expected) as caught:
+            core.step(batch)
+        assert caught.value.reason == "bad_field"
+    assert (core.train_steps, core.samples) == (0, 0)
+
+
+def test_bad_settings_are_named() -> None:
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(LearnerError, match="auto, cpu or cuda"):
+        resolve_device("tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(LearnerError, match="no CUDA device"):
+            resolve_device("cuda")
+    with pytest.raises(LearnerError, match="publish_every must be >= 1"):
+        LearnerCore("rc2-cpu", "unused", publish_every=0)

@@ -1,0 +1,163 @@
+"""The learner service on a bus: weights published and served, bad replies counted, no replay no hang."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from prometheus_client import generate_latest
+from prometheus_client.parser import text_string_to_metric_families
+
+from common.wire import topics
+from common.wire.codec import decode, encode
+from common.wire.inprocess import InProcessBus, InProcessNetwork
+from common.wire.messages import SampleBatch, SampleRequest, Weights, WeightsAnnouncement
+from common.wire.weights import WEIGHTS_MAX_BYTES, to_model
+from services.learner.core import LearnerCore
+from services.learner.service import LearnerService
+
+RUN = "test"
+Sampler = Callable[..., SampleBatch]
+
+
+def _wait(condition: Callable[[], bool], seconds: float = 30.0) -> bool:
+    deadline = time.monotonic() + seconds
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
+
+
+def _metrics(service: LearnerService) -> dict[tuple[str, tuple[tuple[str, str], ...]], float]:
+    text = generate_latest(service.metrics.registry).decode()
+    return {
+        (s.name, tuple(sorted(s.labels.items()))): s.value
+        for family in text_string_to_metric_families(text)
+        for s in family.samples
+    }
+
+
+class FakeReplay:
+    """A replay's sample queryable that answers with the next of `replies`, then with good batches."""
+
+    def __init__(self, network: InProcessNetwork, sample: Sampler, replies: list[bytes] | None = None):
+        self.bus = InProcessBus(network)
+        self.sample = sample
+        self.replies = list(replies or [])
+        self.requests: list[SampleRequest] = []
+        self.bus.declare_queryable(topics.sample(RUN), self._answer)
+
+    def _answer(self, payload: bytes) -> bytes:
+        request = decode(payload, SampleRequest)
+        self.requests.append(request)
+        return self.replies.pop(0) if self.replies else encode(self.sample(request.count))
+
+
+@pytest.fixture
+def serving() -> Iterator[Callable[[LearnerService], threading.Event]]:
+    """Runs a service's loop on a thread; stops and joins it at the end (it must stop promptly)."""
+    running: list[tuple[threading.Thread, threading.Event]] = []
+
+    def start(service: LearnerService) -> threading.Event:
+        stop = threading.Event()
+        thread = threading.Thread(target=service.serve, args=(stop,), daemon=True)
+        thread.start()
+        running.append((thread, stop))
+        return stop
+
+    yield start
+    for thread, stop in running:
+        stop.set()
+        thread.join(timeout=10)
+        assert not thread.is_alive(), "the learner loop did not stop"
+
+
+def test_weights_are_published_every_k_steps_and_served_to_late_joiners(
+    tmp_path: Path, sample: Sampler, serving: Callable[[LearnerService], threading.Event]
+) -> None:
+    network = InProcessNetwork()
+    replay = FakeReplay(network, sample)
+    observer = InProcessBus(network)
+    announced: list[WeightsAnnouncement] = []
+    weights: list[bytes] = []
+    on_announce = lambda k, p: announced.append(decode(p, WeightsAnnouncement))  # noqa: E731
+    observer.subscribe(topics.weights_announce(RUN), on_announce)
+    observer.subscribe(topics.weights(RUN), lambda k, p: weights.append(p))
+    core = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=2, checkpoint_every=3)
+    service = LearnerService(InProcessBus(network), RUN, core, name="l1", batch_size=3)
+    token = observer.declare_token(topics.liveliness(RUN, "actor", "a1"))
+    assert _wait(lambda: service.actors_alive == 1)
+    stop = serving(service)
+    assert _wait(lambda: len(announced) >= 3)
+    stop.set()
+    assert [a.policy_version for a in announced[:3]] == [0, 1, 2]
+    assert {a.learner_run_id for a in announced} == {core.learner_run_id}
+    assert {r.count for r in replay.requests} == {3}
+    assert {r.learner_run_id for r in replay.requests} == {core.learner_run_id}
+    third = decode(weights[2], Weights, max_bytes=WEIGHTS_MAX_BYTES)
+    assert third.policy_version == 2 and announced[2].nbytes == len(weights[2])
+    (latest,) = observer.query(topics.weights_latest(RUN), b"any payload", timeout=5)
+    newest = decode(latest, Weights, max_bytes=WEIGHTS_MAX_BYTES)
+    assert newest.policy_version == core.policy_version >= 2
+    to_model(newest)  # a late joiner builds the model from the answer alone
+    assert (tmp_path / "checkpoint.pt").exists()  # checkpoint_every 3 passed
+    token.close()
+    assert _wait(lambda: service.actors_alive == 0)
+    metrics = _metrics(service)
+    assert metrics[("inet_learner_train_steps_total", ())] == core.train_steps >= 4
+    assert metrics[("inet_learner_samples_total", ())] == core.samples == 3 * core.train_steps
+    assert metrics[("inet_learner_weights_published_total", ())] == service.published >= 3
+    assert metrics[("inet_learner_policy_version", ())] == core.policy_version
+    assert metrics[("inet_learner_loss", (("head", "total"),))] > 0
+    assert ("inet_learner_loss", (("head", "click"),)) in metrics
+    assert metrics[("inet_actors_alive", ())] == 0
+    service.close()
+    observer.close()
+    replay.bus.close()
+
+
+def test_bad_replies_are_counted_and_the_loop_goes_on(
+    tmp_path: Path, sample: Sampler, serving: Callable[[LearnerService], threading.Event]
+) -> None:
+    network = InProcessNetwork()
+    good = sample(2)
+    unlabelled = replace(good, transitions=tuple(replace(t, shape=10_000) for t in good.transitions))
+    garbage = [b"\x00\x01garbage", encode(SampleRequest("x", 1)), encode(unlabelled), encode(good)[:-9]]
+    replay = FakeReplay(network, sample, garbage)
+    core = LearnerCore("rc2-cpu", tmp_path, device="cpu")
+    service = LearnerService(InProcessBus(network), RUN, core, batch_size=2, backoff=0.01, max_backoff=0.02)
+    serving(service)
+    assert _wait(lambda: core.train_steps >= 1)
+    assert dict(service.rejected) == {"not_msgpack": 2, "wrong_type": 1, "bad_field": 1}
+    metrics = _metrics(service)
+    assert metrics[("inet_learner_rejected_total", (("reason", "not_msgpack"),))] == 2
+    assert metrics[("inet_learner_rejected_total", (("reason", "bad_field"),))] == 1
+    assert len(replay.requests) >= 5
+    service.close()
+    replay.bus.close()
+
+
+def test_without_a_replay_the_loop_backs_off_and_stops_promptly(tmp_path: Path) -> None:
+    network = InProcessNetwork()
+    core = LearnerCore("rc2-cpu", tmp_path, device="cpu")
+    service = LearnerService(
+        InProcessBus(network), RUN, core, query_timeout=0.1, backoff=0.05, max_backoff=0.2
+    )
+    stop = threading.Event()
+    thread = threading.Thread(target=service.serve, args=(stop,), daemon=True)
+    thread.start()
+    time.sleep(1.0)
+    assert 3 <= service.idle_rounds <= 12  # backing off (0.05, 0.1, 0.2, 0.2, ...), not spinning
+    assert service.blocked_seconds > 0.5 and core.train_steps == 0
+    assert "no replay answered" in service.why
+    stop.set()
+    thread.join(timeout=1.0)
+    assert not thread.is_alive()
+    observer = InProcessBus(network)
+    (latest,) = observer.query(topics.weights_latest(RUN), b"", timeout=5)
+    assert decode(latest, Weights, max_bytes=WEIGHTS_MAX_BYTES).policy_version == 0
+    service.close()
+    observer.close()
