@@ -166,7 +166,9 @@ class WeightsAnnouncement:
 
     Attributes:
         learner_run_id: unique per learner process start.
-        policy_version: learner steps taken (monotonic within a learner_run_id).
+        policy_version: publications, monotonic across restarts: 0 is the initial weights, each later
+            publication the next integer; a restarted learner first republishes the highest version
+            it ever published (with its restored weights), then counts up.
         nbytes: size of the encoded Weights message, so a receiver can size its decode limit.
     """
 
@@ -182,7 +184,7 @@ class Weights:
     Attributes:
         learner_run_id, policy_version: as in WeightsAnnouncement.
         tensors: state-dict name -> array (numeric dtypes only; bfloat16 travels as float32).
-        config: the policy's preset name, so a receiver can build the matching model.
+        config: the policy's PolicyConfig as JSON, so a receiver can build the matching model.
     """
 
     learner_run_id: str
