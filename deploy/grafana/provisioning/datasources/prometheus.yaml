@@ -1,0 +1,11 @@
+# Grafana's Prometheus datasource: compose.yaml's prometheus service. The dashboard refers to it by uid.
+apiVersion: 1
+datasources:
+  - name: Prometheus
+    uid: prometheus
+    type: prometheus
+    access: proxy
+    url: http://prometheus:9090
+    isDefault: true
+    jsonData:
+      timeInterval: 5s

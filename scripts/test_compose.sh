@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# `make test-compose`: deploy/compose.yaml really up. Starts its own dockerd (vfs, no iptables, no bridge;
+# its socket, pid file and exec root in a temp folder), makes the Debian base image and the wheels,
+# builds the image, and runs tests/deploy/compose_check.py (Prometheus on the host, docker-compose up
+# with deploy/compose.host.yaml, 1 then 2 actors, checks, figures as one JSON line, down -v). dockerd
+# stops and the temp folder goes whatever happens (trap).
+#
+# Cached between runs in INET_DOCKER_CACHE (default ${XDG_CACHE_HOME:-~/.cache}/instructionet/docker):
+# dockerd's data root (images, build cache), the base root file system, the dependency wheels. Only one
+# run at a time uses the data root (flock). Needs root, docker.io, docker-compose, debootstrap and
+# prometheus (scripts/setup_system.sh installs them).
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+export INET_DOCKER_CACHE="${INET_DOCKER_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/instructionet/docker}"
+PYTHON="${PYTHON:-.venv/bin/python}"
+IMAGE=instructionet:compose-test
+PROJECT="inet-compose-$$"
+say() { echo "test_compose: $*" >&2; }
+
+for tool in dockerd docker docker-compose debootstrap prometheus; do
+    command -v "$tool" >/dev/null || { say "$tool is missing (scripts/setup_system.sh installs it)"; exit 1; }
+done
+[[ "$(id -u)" -eq 0 ]] || { say "needs root (dockerd, debootstrap)"; exit 1; }
+
+mkdir -p "$INET_DOCKER_CACHE"
+exec 9>"$INET_DOCKER_CACHE/lock"
+flock -w 900 9 || { say "another test-compose holds $INET_DOCKER_CACHE/lock"; exit 1; }
+
+work="$(mktemp -d /tmp/inet-compose.XXXXXX)"
+export DOCKER_HOST="unix://$work/docker.sock"
+dockerd_pid=""
+cleanup() {
+    local status=$?
+    trap - EXIT INT TERM
+    if [[ -n "$dockerd_pid" ]] && kill -0 "$dockerd_pid" 2>/dev/null; then
+        # compose_check runs `down` itself; this one is for a failure before or around it.
+        docker-compose -p "$PROJECT" -f deploy/compose.yaml -f deploy/compose.host.yaml \
+            down -v --remove-orphans --timeout 10 >/dev/null 2>&1 || true
+        kill "$dockerd_pid"
+        for _ in $(seq 60); do kill -0 "$dockerd_pid" 2>/dev/null || break; sleep 0.5; done
+        kill -9 "$dockerd_pid" 2>/dev/null || true
+    fi
+    if [[ $status -ne 0 && -f "$work/dockerd.log" ]]; then
+        say "dockerd's last lines:"; tail -15 "$work/dockerd.log" >&2
+    fi
+    rm -rf "$work"
+    exit "$status"
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+
+started=$SECONDS
+dockerd --storage-driver=vfs --iptables=false --ip6tables=false --bridge=none \
+    --data-root "$INET_DOCKER_CACHE/dockerd" --exec-root "$work/exec" --pidfile "$work/dockerd.pid" \
+    -H "$DOCKER_HOST" >"$work/dockerd.log" 2>&1 &
+dockerd_pid=$!
+for _ in $(seq 120); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
+docker info >/dev/null || { say "dockerd did not answer on $DOCKER_HOST"; exit 1; }
+say "dockerd $dockerd_pid on $DOCKER_HOST ($((SECONDS - started)) s)"
+
+base="$(scripts/docker_base.sh | tail -1)"
+PIP="${PYTHON%/python}/pip" scripts/docker_wheels.sh deploy/wheels 2> >(grep -v '^WARNING: Location' >&2)
+say "docker build $IMAGE from $base"
+# The dependency stage gets a tag of its own, so that the prune below keeps it as the next run's cache.
+docker build -q --network host --build-arg "BASE_IMAGE=$base" --target venv -t "$IMAGE-venv" deploy/ >/dev/null
+docker build -q --network host --build-arg "BASE_IMAGE=$base" -t "$IMAGE" deploy/ >/dev/null
+# The previous run's image, now untagged, goes (vfs keeps a full copy of every layer).
+docker image prune -f >/dev/null
+say "image ready ($((SECONDS - started)) s)"
+
+"$PYTHON" -m tests.deploy.compose_check --image "$IMAGE" --work "$work" --project "$PROJECT"
+say "passed in $((SECONDS - started)) s"
