@@ -1,4 +1,4 @@
-"""The learner service on a bus: weights published and served, bad replies counted, no replay no hang."""
+"""The learner service on a bus: weights published and served, bad replies of every kind counted, no hang."""
 
 from __future__ import annotations
 
@@ -13,12 +13,13 @@ from prometheus_client import generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
 from common.wire import topics
-from common.wire.codec import decode, encode
+from common.wire.codec import DEFAULT_MAX_BYTES, decode, encode
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import SampleBatch, SampleRequest, Weights, WeightsAnnouncement
 from common.wire.weights import WEIGHTS_MAX_BYTES, to_model
 from services.learner.core import LearnerCore
 from services.learner.service import LearnerService
+from tests.helpers import bad_payloads
 
 RUN = "test"
 Sampler = Callable[..., SampleBatch]
@@ -125,17 +126,18 @@ def test_bad_replies_are_counted_and_the_loop_goes_on(
     network = InProcessNetwork()
     good = sample(2)
     unlabelled = replace(good, transitions=tuple(replace(t, shape=10_000) for t in good.transitions))
-    garbage = [b"\x00\x01garbage", encode(SampleRequest("x", 1)), encode(unlabelled), encode(good)[:-9]]
+    garbage = [*bad_payloads(encode(good), DEFAULT_MAX_BYTES).values(), encode(unlabelled)]
     replay = FakeReplay(network, sample, garbage)
     core = LearnerCore("rc2-cpu", tmp_path, device="cpu")
     service = LearnerService(InProcessBus(network), RUN, core, batch_size=2, backoff=0.01, max_backoff=0.02)
     serving(service)
     assert _wait(lambda: core.train_steps >= 1)
-    assert dict(service.rejected) == {"not_msgpack": 2, "wrong_type": 1, "bad_field": 1}
+    expected = {"not_msgpack": 2, "bad_version": 1, "wrong_type": 1, "too_large": 1, "bad_field": 1}
+    assert dict(service.rejected) == expected
     metrics = _metrics(service)
-    assert metrics[("inet_learner_rejected_total", (("reason", "not_msgpack"),))] == 2
-    assert metrics[("inet_learner_rejected_total", (("reason", "bad_field"),))] == 1
-    assert len(replay.requests) >= 5
+    for reason, count in expected.items():
+        assert metrics[("inet_learner_rejected_total", (("reason", reason),))] == count
+    assert len(replay.requests) >= len(garbage) + 1
     service.close()
     replay.bus.close()
 
@@ -152,7 +154,7 @@ def test_without_a_replay_the_loop_backs_off_and_stops_promptly(tmp_path: Path) 
     time.sleep(1.0)
     assert 3 <= service.idle_rounds <= 12  # backing off (0.05, 0.1, 0.2, 0.2, ...), not spinning
     assert service.blocked_seconds > 0.5 and core.train_steps == 0
-    assert "no replay answered" in service.why
+    assert "no sample batch within 0.1 s" in service.why
     stop.set()
     thread.join(timeout=1.0)
     assert not thread.is_alive()
