@@ -23,7 +23,7 @@ SHELL := bash
 .DEFAULT_GOAL := help
 .DELETE_ON_ERROR:
 
-.PHONY: help setup test demo lint format typecheck bench clean distclean
+.PHONY: help setup test demo lint format typecheck bench bench-deps clean distclean
 
 help:
 	@echo "make setup      system EGL libs (if missing), .venv, pip install -e '.[dev]'"
@@ -33,6 +33,7 @@ help:
 	@echo "make format     ruff format + ruff check --fix (rewrites files)"
 	@echo "make typecheck  mypy"
 	@echo "make bench      every bench/*.py as python -m bench.NAME --quick"
+	@echo "make bench-deps the optional bench extra (torchrl, for bench.replay's comparison)"
 	@echo "make clean      caches and build outputs (keeps .venv)"
 	@echo "make distclean  clean, and remove .venv"
 
@@ -83,6 +84,10 @@ bench: setup
 	done; \
 	if [ "$$found" = 0 ]; then echo "no benchmarks in bench/ yet"; fi; \
 	if [ -n "$$failed" ]; then echo "FAILED benchmarks:$$failed"; exit 1; fi
+
+# Not part of setup: `make test` needs none of it. The project's own pin keeps torch at the CPU build.
+bench-deps: setup
+	"$(BIN)/pip" install -e '.[dev,bench]'
 
 clean:
 	rm -rf build dist ./*.egg-info .pytest_cache .ruff_cache .mypy_cache

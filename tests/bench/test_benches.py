@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 
 import pytest
@@ -16,6 +17,17 @@ CONTRACTS = {
     "metrics": {"rcv_metrics_ms"},
     "learner": {"tiny_train_samples_per_s", "paper_train_samples_per_s_cpu", "tiny_act_ms", "paper_act_ms"},
     "replay": {"inserts_per_s", "sample64_p50_ms", "bytes_per_transition_rc8", "bytes_per_transition_rcv"},
+    "bus": {
+        "bus_overhead_fraction",
+        "bus_overhead_fraction_1",
+        "bus_overhead_fraction_2",
+        "transitions_per_s_zenoh_1",
+        "transitions_per_s_zenoh_2",
+        "transitions_per_s_inprocess_1",
+        "transitions_per_s_inprocess_2",
+        "mb_per_s_zenoh_1",
+        "mb_per_s_zenoh_2",
+    },
     "codec": {
         "batch_bytes",
         "batch_encode_mb_per_s",
@@ -34,6 +46,15 @@ CONTRACTS = {
     },
 }
 
+OPTIONAL = {"replay": ("torchrl", {"inserts_vs_torchrl_memmap", "sample64_vs_torchrl"})}
+"""Figures a bench gives only where an optional package (the `bench` extra) is installed."""
+
+
+def expected(name: str) -> set[str]:
+    """The contract figure names of a bench, with its optional ones where their package is importable."""
+    package, figures = OPTIONAL.get(name, ("", set()))
+    return CONTRACTS[name] | (figures if package and importlib.util.find_spec(package) else set())
+
 
 @pytest.mark.egl
 @pytest.mark.slow
@@ -44,6 +65,6 @@ def test_quick_run_prints_the_contract_figures(name: str, capsys: pytest.Capture
     last = capsys.readouterr().out.strip().splitlines()[-1]
     line = json.loads(last)
     assert line["bench"] == name
-    assert CONTRACTS[name] <= set(line["figures"])
+    assert expected(name) <= set(line["figures"])
     assert set(line["figures"]) == set(line["units"])
     assert all(isinstance(v, (int, float)) for v in line["figures"].values())
