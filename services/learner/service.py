@@ -133,10 +133,7 @@ class LearnerService:
     def _fetch(self) -> SampleBatch | None:
         request = encode(SampleRequest(self.core.learner_run_id, self.batch_size))
         replies = self.bus.query(topics.sample(self.run), request, timeout=self.query_timeout)
-        self.why = (
-            f"no sample batch within {self.query_timeout:g} s (no replay, or one below its minimum size "
-            "or holding the learner to its rate)"
-        )
+        self.why = "no sample batch came back (no replay, or one below its minimum size or holding the rate)"
         for reply in replies:
             try:
                 batch = decode(reply, SampleBatch)

@@ -154,7 +154,7 @@ def test_without_a_replay_the_loop_backs_off_and_stops_promptly(tmp_path: Path) 
     time.sleep(1.0)
     assert 3 <= service.idle_rounds <= 12  # backing off (0.05, 0.1, 0.2, 0.2, ...), not spinning
     assert service.blocked_seconds > 0.5 and core.train_steps == 0
-    assert "no sample batch within 0.1 s" in service.why
+    assert "no sample batch came back" in service.why
     stop.set()
     thread.join(timeout=1.0)
     assert not thread.is_alive()
