@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -76,3 +77,18 @@ def bad_payloads(valid: bytes, max_bytes: int) -> dict[str, bytes]:
         "wrong_type": encode(other),
         "oversized": b"\x00" * (max_bytes + 1),
     }
+
+
+def first_line(process: subprocess.Popen[str], pattern: str) -> re.Match[str]:
+    """The match of the first line the process prints that `pattern` (a regex) matches.
+
+    Log lines may come first. AssertionError with everything it read when the process ends without one.
+    """
+    assert process.stdout is not None
+    read = []
+    for line in process.stdout:
+        found = re.search(pattern, line)
+        if found:
+            return found
+        read.append(line)
+    raise AssertionError(f"the process ended without printing {pattern!r}:\n{''.join(read)}")

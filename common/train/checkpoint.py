@@ -38,7 +38,8 @@ class Checkpoint:
     state: dict[str, Any] | None
 
 
-def _atomic(path: Path, data: bytes) -> None:
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write `data` to `path` so that a crash leaves the old file or the new one: fsync, then rename."""
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "wb") as handle:
         handle.write(data)
@@ -52,7 +53,9 @@ def save(folder: str | Path, weights: dict[str, Any], state: dict[str, Any]) -> 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     token = secrets.token_hex(8)
-    _atomic(folder / STATE, msgpack.packb({"format": FORMAT, "token": token, **state}, use_bin_type=True))
+    write_atomic(
+        folder / STATE, msgpack.packb({"format": FORMAT, "token": token, **state}, use_bin_type=True)
+    )
     tmp = folder / f".{WEIGHTS}.tmp"
     torch.save({"format": FORMAT, "state_token": token, **weights}, tmp)
     with open(tmp, "rb+") as handle:

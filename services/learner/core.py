@@ -21,7 +21,7 @@ from common.errors import InstructioNetError, WireError
 from common.policy.batch import collate
 from common.policy.network import InstructioNet
 from common.train import checkpoint
-from common.train.checkpoint import _atomic as write_atomic  # fsync, then rename over the old file
+from common.train.checkpoint import write_atomic
 from common.train.config import train_preset
 from common.train.learner import Learner
 from common.train.loop import policy_config_for

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import re
 import signal
-import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -12,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from services.launcher.progress import scrape, total
-from tests.helpers import command, free_port, stop
+from tests.helpers import command, first_line, free_port, stop
 
 pytestmark = [pytest.mark.slow, pytest.mark.egl]
 RUN = "faults"
@@ -29,16 +27,6 @@ def _until(condition: Callable[[], bool], what: str, seconds: float = 240.0) -> 
         time.sleep(0.5)
 
 
-def _line(process: subprocess.Popen[str], pattern: str) -> re.Match[str]:
-    """The first line the process prints that matches `pattern` (it must print one)."""
-    assert process.stdout is not None
-    for line in process.stdout:
-        found = re.search(pattern, line)
-        if found:
-            return found
-    raise AssertionError(f"the process ended without printing {pattern!r}")
-
-
 def test_services_survive_killed_actors_a_killed_replay_and_a_bounced_router(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     bus = ["--connect", endpoint, "--run", RUN]
@@ -49,7 +37,7 @@ def test_services_survive_killed_actors_a_killed_replay_and_a_bounced_router(tmp
     ]  # fmt: skip
     actor_args = [*bus, "--envs", "2", "--status-every", "1"]
     router = command("router", "--listen", endpoint)
-    _line(router, "listening")
+    first_line(router, "listening")
     replay = command(*replay_args)
     learner = command(
         "learner", *bus, "--dir", str(tmp_path / "learner"), "--publish-every", "1", "--device", "cpu",
@@ -70,7 +58,7 @@ def test_services_survive_killed_actors_a_killed_replay_and_a_bounced_router(tmp
         now_version, now_inserted = version(), inserted()
         actor_b = command("actor", *actor_args, "--name", "b", "--metrics-port", str(ports["actor_b"]))
         running.append(actor_b)
-        joined = int(_line(actor_b, r"policy version (\d+), connected").group(1))
+        joined = int(first_line(actor_b, r"policy version (\d+), connected").group(1))
         assert joined >= now_version - 1 >= 1  # acting with the learner's weights from its first step
         _until(lambda: inserted() > now_inserted and version() > now_version, "replay and learner going on")
 
@@ -82,7 +70,7 @@ def test_services_survive_killed_actors_a_killed_replay_and_a_bounced_router(tmp
         running.remove(replay)
         replay = command(*replay_args)
         running.append(replay)
-        restored = int(_line(replay, r"(\d+) transitions restored").group(1))
+        restored = int(first_line(replay, r"(\d+) transitions restored").group(1))
         assert restored >= max(acked, 1) and restored >= held
         _until(lambda: inserted() > restored, "inserts after the replay's restart")
 
@@ -92,7 +80,7 @@ def test_services_survive_killed_actors_a_killed_replay_and_a_bounced_router(tmp
         time.sleep(3)
         router = command("router", "--listen", endpoint)
         running.append(router)
-        _line(router, "listening")
+        first_line(router, "listening")
         after_inserted, after_version = inserted(), version()
         _until(
             lambda: inserted() > after_inserted and version() > after_version,

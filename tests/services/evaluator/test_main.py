@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import threading
@@ -21,20 +22,10 @@ from common.wire.codec import decode, encode
 from common.wire.messages import EvalReport, Weights
 from common.wire.weights import WEIGHTS_MAX_BYTES
 from common.wire.zenoh_bus import ZenohBus
-from tests.helpers import command, fails, free_port, stop
+from tests.helpers import command, fails, first_line, free_port, stop
 
 RUN = "e2e"
 METRICS = ("f1b", "f1e", "f1a", "aed")
-
-
-def _line(process: subprocess.Popen[str], text: str, lines: int = 50) -> str:
-    """The first line the process prints that contains `text` (log lines may come first)."""
-    assert process.stdout is not None
-    for _ in range(lines):
-        line = process.stdout.readline()
-        if text in line or not line:
-            return line
-    return ""
 
 
 @pytest.mark.slow
@@ -53,7 +44,7 @@ def test_the_evaluator_reports_a_version_and_logs_episodes_that_replay(
             *("--status-every", "0.5", "--metrics-port", str(port)),
         )
         processes.append(evaluator)
-        started = _line(evaluator, "evaluator evaluator: run")
+        started = first_line(evaluator, re.escape("evaluator evaluator: run")).string
         assert "1 episodes (argmax, expert labels) every 1 versions" in started
         learner = ZenohBus(connect=[endpoint])
         reports: list[EvalReport] = []
@@ -91,7 +82,7 @@ def test_the_evaluator_reports_a_version_and_logs_episodes_that_replay(
         assert families["inet_evaluator_policy_version"].samples[0].value == 0
         received = families["inet_bus_received_messages"].samples
         assert any(s.name.endswith("_total") and s.labels["topic"] == "weights" and s.value for s in received)
-        assert "evaluations, last version 0: f1b" in _line(evaluator, "1 evaluations")
+        assert "evaluations, last version 0: f1b" in first_line(evaluator, re.escape("1 evaluations")).string
         learner.close()
         assert "stopped after 1 evaluations" in stop(evaluator)
         stop(router)

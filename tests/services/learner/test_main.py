@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import signal
 import subprocess
@@ -19,20 +20,9 @@ from common.wire.codec import decode, encode
 from common.wire.messages import TransitionBatch, Weights, WeightsAnnouncement
 from common.wire.weights import WEIGHTS_MAX_BYTES
 from common.wire.zenoh_bus import ZenohBus
-from tests.helpers import command, fails, free_port, stop
+from tests.helpers import command, fails, first_line, free_port, stop
 
 RUN = "learner-e2e"
-
-
-def _line(process: subprocess.Popen[str], text: str, lines: int = 50) -> str:
-    """The first line the process prints that contains `text` (log lines may come first), or all it read."""
-    assert process.stdout is not None
-    read = []
-    for _ in range(lines):
-        read.append(process.stdout.readline())
-        if text in read[-1] or not read[-1]:
-            break
-    return read[-1] if text in read[-1] else "".join(read)
 
 
 @pytest.mark.slow
@@ -78,7 +68,7 @@ def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
         while not feeder.matched(topics.transitions(RUN)) and time.monotonic() < deadline:
             time.sleep(0.05)
         feeder.publish(topics.transitions(RUN), encode(transitions))
-        assert "fresh, policy version 0" in _line(learner, "learner learner: run")
+        assert "fresh, policy version 0" in first_line(learner, re.escape("learner learner: run")).string
 
         def versions(run_id: str | None = None) -> list[int]:
             with lock:
@@ -96,7 +86,7 @@ def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
         port = free_port()
         restarted = command(*learner_args, "--metrics-port", str(port))
         processes.append(restarted)
-        assert "resumed at step" in _line(restarted, "learner learner: run")
+        assert "resumed at step" in first_line(restarted, re.escape("learner learner: run")).string
         deadline = time.monotonic() + 30
         while not [a for a in announced if a.learner_run_id != first_run]:
             assert time.monotonic() < deadline and restarted.poll() is None
