@@ -3,7 +3,9 @@
 In the same run, the same RC-8 transitions through the peer a PyTorch user would pick: torchrl's
 ReplayBuffer with LazyTensorStorage (in memory) and LazyMemmapStorage (memory-mapped files in a
 temporary folder, not fsynced), holding raw tensors (image, instruction image, label fields, bool
-masks). torchrl is optional (`make bench-deps`); without it the comparison figures are left out.
+masks), timed refilling a full buffer (its first fill, into fresh pages, takes about twice as long).
+Ours is timed from an empty store, journal files created as it goes. torchrl is optional
+(`make bench-deps`); without it the comparison figures are left out.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ import os
 import statistics
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -28,7 +31,7 @@ from services.replay.core import ReplayCore
 
 BATCH = 64
 TORCHRL_BATCHES = 100
-"""Batches per torchrl insert run: raw tensors take 131 KB a transition, so 840 MB of storage each."""
+"""torchrl buffers hold this many batches: raw tensors take 131 KB a transition, so 840 MB each."""
 
 
 def batches(dataset: str, count: int) -> list[TransitionBatch]:
@@ -69,11 +72,33 @@ def raw_tensors(batch: TransitionBatch) -> dict[str, Any]:
     return {key: torch.from_numpy(np.ascontiguousarray(value)) for key, value in columns.items()}
 
 
-def torchrl_figures(items: list[TransitionBatch], repeats: int, samples: int) -> dict[str, float]:
-    """Inserts/s, sample64 p50 and bytes per transition of torchrl's buffers; {} without torchrl."""
+class Peer:
+    """A torchrl ReplayBuffer over the same transitions, filled once (untimed), then refilled and sampled."""
+
+    def __init__(self, buffer: Any, rows: Sequence[Any]) -> None:
+        self.buffer = buffer
+        self.rows = rows
+        self.refill()  # the first fill pays for fresh pages: about twice the time of a refill
+
+    def refill(self) -> float:
+        """Transitions/s overwriting the full buffer with every row again, as in a long run."""
+        start = time.perf_counter()
+        for row in self.rows:
+            self.buffer.extend(row)
+        return len(self.rows) * BATCH / (time.perf_counter() - start)
+
+    def sample(self) -> object:
+        """64 transitions, drawn uniformly (the buffer's batch size)."""
+        return self.buffer.sample()
+
+
+@contextmanager
+def torchrl_peers(items: Sequence[TransitionBatch]) -> Iterator[dict[str, Peer]]:
+    """The torchrl buffers of `items` as raw tensors: "tensor" (in memory), "memmap"; {} without torchrl."""
     if importlib.util.find_spec("torchrl") is None:
         print("  torchrl is not installed (`make bench-deps`): no comparison with torchrl's ReplayBuffer")
-        return {}
+        yield {}
+        return
     import torch
     from tensordict import TensorDict
     from torchrl.data import LazyMemmapStorage, LazyTensorStorage, ReplayBuffer
@@ -81,36 +106,24 @@ def torchrl_figures(items: list[TransitionBatch], repeats: int, samples: int) ->
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # one INFO line per storage otherwise
     if hasattr(os, "sched_getaffinity"):
         torch.set_num_threads(len(os.sched_getaffinity(0)))  # as many threads as the cores pinned to
-    distinct = {}
+    distinct: dict[tuple[int, int], Any] = {}
     for batch in items:  # the batches repeat 4 chunks of steps; each is converted once
         key = batch.transitions[0].episode_id, batch.transitions[0].index
         if key not in distinct:
             distinct[key] = TensorDict(raw_tensors(batch), batch_size=[BATCH])
     rows = [distinct[b.transitions[0].episode_id, b.transitions[0].index] for b in items]
     capacity = len(rows) * BATCH
-    storages: dict[str, Callable[[str], Any]] = {
-        "tensor": lambda folder: LazyTensorStorage(capacity),
-        "memmap": lambda folder: LazyMemmapStorage(capacity, scratch_dir=folder),
-    }
-    figures: dict[str, float] = {}
-    for kind, storage in storages.items():
-        rates, timings = [], []
-        for _ in range(repeats):
-            with tempfile.TemporaryDirectory() as folder:
-                buffer = ReplayBuffer(storage=storage(folder), batch_size=BATCH)
-                start = time.perf_counter()
-                for row in rows:
-                    buffer.extend(row)
-                rates.append(capacity / (time.perf_counter() - start))
-                for _ in range(samples // repeats):
-                    start = time.perf_counter()
-                    buffer.sample()
-                    timings.append(time.perf_counter() - start)
-                del buffer  # its memory map goes before its folder
-        figures[f"torchrl_{kind}_inserts_per_s"] = round(statistics.median(rates), 1)
-        figures[f"torchrl_{kind}_sample64_p50_ms"] = round(1000 * statistics.median(timings), 3)
-    figures["torchrl_bytes_per_transition"] = float(sum(v[0].nbytes for v in rows[0].values()))
-    return figures
+    with tempfile.TemporaryDirectory() as folder:
+        peers = {
+            "tensor": Peer(ReplayBuffer(storage=LazyTensorStorage(capacity), batch_size=BATCH), rows),
+            "memmap": Peer(
+                ReplayBuffer(storage=LazyMemmapStorage(capacity, scratch_dir=folder), batch_size=BATCH), rows
+            ),
+        }
+        try:
+            yield peers
+        finally:
+            peers.clear()  # the memory maps go before their folder
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -118,28 +131,39 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(__doc__ or "", argv)
     print(f"replay: {pin_cores(args.cores)}")
     count = 40 if args.quick else 400
+    repeats = 3 if args.quick else 5
     rc8 = batches("rc-8", count)
     rcv = batches("rc-v", 8)
-    rates = [inserts_per_s(rc8, capacity=32768) for _ in range(3 if args.quick else 5)]
-    with tempfile.TemporaryDirectory() as folder:
+    inserts: dict[str, list[float]] = {"ours": []}
+    timings: dict[str, list[float]] = {"ours": []}
+    theirs = rc8[: TORCHRL_BATCHES // (10 if args.quick else 1)]
+    with tempfile.TemporaryDirectory() as folder, torchrl_peers(theirs) as peers:
         core = ReplayCore(folder, 32768, sync=False)
         for batch in rc8:
             core.insert(batch)
         rng = np.random.default_rng(0)
-        timings = []
+        samplers: dict[str, Callable[[], object]] = {
+            # What the service does per request: draw and encode the reply.
+            "ours": lambda: encode(core.sample(64, rng)),
+            **{kind: peer.sample for kind, peer in peers.items()},
+        }
+        # Ours and torchrl's in turns, so that the machine's noise falls on all of them alike.
+        for _ in range(repeats):
+            inserts["ours"].append(inserts_per_s(rc8, capacity=32768))
+            for kind, peer in peers.items():
+                inserts.setdefault(kind, []).append(peer.refill())
         for _ in range(50 if args.quick else 500):
-            start = time.perf_counter()
-            encode(core.sample(64, rng))  # what the service does per request: draw and encode the reply
-            timings.append(time.perf_counter() - start)
+            for kind, sample in samplers.items():
+                start = time.perf_counter()
+                sample()
+                timings.setdefault(kind, []).append(time.perf_counter() - start)
         core.close()
-    torchrl = torchrl_figures(
-        rc8[: TORCHRL_BATCHES // 10 if args.quick else TORCHRL_BATCHES],
-        repeats=2 if args.quick else 5,
-        samples=40 if args.quick else 500,
-    )
+        raw_bytes = {
+            kind: float(sum(v[0].nbytes for v in peer.rows[0].values())) for kind, peer in peers.items()
+        }
     figures = {
-        "inserts_per_s": round(statistics.median(rates), 1),
-        "sample64_p50_ms": round(1000 * statistics.median(timings), 3),
+        "inserts_per_s": round(statistics.median(inserts["ours"]), 1),
+        "sample64_p50_ms": round(1000 * statistics.median(timings["ours"]), 3),
         "bytes_per_transition_rc8": round(statistics.median(len(encode(b)) / BATCH for b in rc8[:4]), 1),
         "bytes_per_transition_rcv": round(statistics.median(len(encode(b)) / BATCH for b in rcv[:4]), 1),
     }
@@ -157,24 +181,25 @@ def main(argv: Sequence[str] | None = None) -> None:
         "bytes_per_transition_rc8": "B",
         "bytes_per_transition_rcv": "B",
     }
-    if torchrl:
-        figures |= torchrl
-        figures["inserts_vs_torchrl_memmap"] = round(
-            figures["inserts_per_s"] / torchrl["torchrl_memmap_inserts_per_s"], 3
-        )
-        best = min(torchrl["torchrl_tensor_sample64_p50_ms"], torchrl["torchrl_memmap_sample64_p50_ms"])
-        figures["sample64_vs_torchrl"] = round(best / figures["sample64_p50_ms"], 3)
-        units |= {name: "transitions/s" for name in torchrl if name.endswith("_inserts_per_s")}
-        units |= {name: "ms" for name in torchrl if name.endswith("_p50_ms")}
-        units["torchrl_bytes_per_transition"] = "B"
-        units["inserts_vs_torchrl_memmap"] = "ours / torchrl memmap inserts/s (>1: ours faster)"
-        units["sample64_vs_torchrl"] = "torchrl's faster sample64 p50 / ours (>1: ours faster)"
+    if raw_bytes:
         for kind, what in (("tensor", "in memory"), ("memmap", "memory-mapped")):
+            figures[f"torchrl_{kind}_inserts_per_s"] = round(statistics.median(inserts[kind]), 1)
+            figures[f"torchrl_{kind}_sample64_p50_ms"] = round(1000 * statistics.median(timings[kind]), 3)
+            units[f"torchrl_{kind}_inserts_per_s"] = "transitions/s"
+            units[f"torchrl_{kind}_sample64_p50_ms"] = "ms"
             print(
-                f"  torchrl ReplayBuffer, {what} ({figures['torchrl_bytes_per_transition']:,.0f} B raw a "
-                f"transition): {figures[f'torchrl_{kind}_inserts_per_s']:,.0f} inserts/s, sample64 p50 "
-                f"{figures[f'torchrl_{kind}_sample64_p50_ms']} ms"
+                f"  torchrl ReplayBuffer, {what} ({raw_bytes[kind]:,.0f} B raw a transition): "
+                f"{figures[f'torchrl_{kind}_inserts_per_s']:,.0f} inserts/s refilling {len(theirs) * BATCH}, "
+                f"sample64 p50 {figures[f'torchrl_{kind}_sample64_p50_ms']} ms"
             )
+        figures["torchrl_bytes_per_transition"] = raw_bytes["memmap"]
+        units["torchrl_bytes_per_transition"] = "B"
+        paired = [ours / memmap for ours, memmap in zip(inserts["ours"], inserts["memmap"], strict=True)]
+        figures["inserts_vs_torchrl_memmap"] = round(statistics.median(paired), 3)
+        units["inserts_vs_torchrl_memmap"] = "median over turns of ours / torchrl memmap inserts/s (>1: ours)"
+        best = min(figures["torchrl_tensor_sample64_p50_ms"], figures["torchrl_memmap_sample64_p50_ms"])
+        figures["sample64_vs_torchrl"] = round(best / figures["sample64_p50_ms"], 3)
+        units["sample64_vs_torchrl"] = "torchrl's faster sample64 p50 / ours (>1: ours faster)"
         print(
             f"  ours vs torchrl: inserts x{figures['inserts_vs_torchrl_memmap']} (vs memmap), "
             f"sample64 x{figures['sample64_vs_torchrl']} (vs torchrl's faster)"

@@ -38,5 +38,6 @@ def test_without_torchrl_the_comparison_is_left_out_and_said(
     monkeypatch.setattr(
         importlib.util, "find_spec", lambda name, *rest: None if name == "torchrl" else real(name, *rest)
     )
-    assert replay.torchrl_figures([], repeats=1, samples=1) == {}
+    with replay.torchrl_peers([]) as peers:
+        assert peers == {}
     assert "torchrl is not installed (`make bench-deps`)" in capsys.readouterr().out
