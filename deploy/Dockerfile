@@ -19,8 +19,10 @@ RUN python3 -m venv /opt/instructionet \
     && /opt/instructionet/bin/pip install --no-cache-dir --no-index --disable-pip-version-check /wheels/*.whl
 
 FROM ${BASE_IMAGE}
-# Headless rendering (pyrender through EGL on Mesa llvmpipe): installed only where the base lacks it.
-RUN packages="libegl1 libegl-mesa0 libgl1-mesa-dri libgl1"; \
+ARG WHEELS=wheels
+# Headless rendering (pyrender through EGL on Mesa llvmpipe; pyrender imports pyglet, which loads
+# libXrender): installed only where the base lacks it.
+RUN packages="libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libxrender1"; \
     if ! dpkg -s $packages >/dev/null 2>&1; then \
         apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends $packages \
         && rm -rf /var/lib/apt/lists/*; \
@@ -39,5 +41,4 @@ COPY docker-entrypoint.sh /usr/local/bin/docker-entrypoint.sh
 COPY --from=venv /opt/instructionet /opt/instructionet
 # The project: the unpacked instructionet wheel on PYTHONPATH (with its dist-info, so `instructionet
 # --version` knows it); only this layer is rebuilt when the source changes.
-ARG WHEELS=wheels
 COPY ${WHEELS}/app/ /opt/instructionet/app/

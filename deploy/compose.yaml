@@ -6,8 +6,8 @@
 # INET_PRESET, INET_RUN, INET_REPLAY_CAPACITY, INET_SAMPLES_PER_INSERT (the preset's rate: rc2-cpu 8),
 # INET_REPLAY_MIN_SIZE, INET_REPLAY_TOLERANCE, INET_LEARNER_DEVICE, INET_PUBLISH_EVERY,
 # INET_EVAL_EPISODES, INET_EVAL_EVERY.
-# A GPU learner: add compose.gpu.yaml. Host networking on 127.0.0.1 (what the tests run): add
-# compose.host.yaml.
+# A GPU learner: add compose.gpu.yaml. Actor boxes on other machines: add compose.remote.yaml. Host
+# networking on 127.0.0.1 (what the tests run): add compose.host.yaml.
 
 x-service: &service
   image: ${INET_IMAGE:-instructionet:latest}
@@ -26,8 +26,8 @@ services:
     <<: *service
     command: [router, --listen, tcp/0.0.0.0:7447]
     depends_on: []
-    # Published so that actors on other boxes can join: instructionet actor --connect tcp/THIS-HOST:7447
-    ports: ["7447:7447"]
+    # Not published: the services reach it on compose's network. Actor boxes elsewhere: add
+    # compose.remote.yaml, which publishes 7447 (a host-network override cannot drop a published port).
 
   replay:
     <<: *service

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The local Debian base image (no registry is needed): debootstrap --variant=minbase bookworm with
-# python3, python3-venv and the EGL/Mesa libraries the renderer needs, imported with `docker import`.
+# python3, python3-venv and the EGL/Mesa libraries the renderer needs (libxrender1: pyrender imports
+# pyglet, which loads it), imported with `docker import`.
 #
 # Cached twice: the image is kept when dockerd already has it, and the root file system is kept as a
 # tarball in the cache folder, so a fresh dockerd imports it in seconds instead of re-running
@@ -12,7 +13,7 @@
 set -euo pipefail
 
 SUITE=bookworm
-PACKAGES=python3,python3-venv,libegl1,libegl-mesa0,libgl1-mesa-dri,libgl1
+PACKAGES=python3,python3-venv,libegl1,libegl-mesa0,libgl1-mesa-dri,libgl1,libxrender1
 CACHE="${INET_DOCKER_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/instructionet/docker}"
 recipe_hash="$(printf '%s\n' "$SUITE" "$PACKAGES" minbase | sha256sum | cut -c1-12)"
 TAG="instructionet-base:${SUITE}-${recipe_hash}"
@@ -40,6 +41,8 @@ if [[ ! -s "$TARBALL" ]]; then
         "$rootfs"/usr/share/doc/* "$rootfs"/usr/share/man/* "$rootfs"/usr/share/locale/*
     tar --numeric-owner -C "$rootfs" -cf "$TARBALL.part" .
     mv "$TARBALL.part" "$TARBALL"
+    # Tarballs of earlier recipes are never imported again.
+    find "$CACHE" -maxdepth 1 -name "base-*.tar" ! -path "$TARBALL" -delete
 fi
 say "docker import $TARBALL as $TAG"
 docker import --change 'ENV LANG=C.UTF-8' --change 'CMD ["/bin/bash"]' "$TARBALL" "$TAG" >/dev/null

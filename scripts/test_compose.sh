@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `make test-compose`: deploy/compose.yaml really up. Starts its own dockerd (vfs, no iptables, no bridge;
+# `make test-compose`: deploy/compose.yaml really up. Starts its own dockerd (no iptables, no bridge;
 # its socket, pid file and exec root in a temp folder), makes the Debian base image and the wheels,
 # builds the image, and runs tests/deploy/compose_check.py (Prometheus on the host, docker-compose up
 # with deploy/compose.host.yaml, 1 then 2 actors, checks, figures as one JSON line, down -v). dockerd
@@ -50,14 +50,29 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
+# overlay2 where the kernel mounts an overlay here (layers and containers cost no copies), else vfs
+# (every layer and every container a full copy of the image: minutes more); INET_DOCKER_STORAGE forces one.
+storage="${INET_DOCKER_STORAGE:-}"
+if [[ -z "$storage" ]]; then
+    mkdir -p "$work/probe/"{lower,upper,work,merged}
+    if mount -t overlay overlay -o "lowerdir=$work/probe/lower,upperdir=$work/probe/upper,workdir=$work/probe/work" \
+        "$work/probe/merged" 2>/dev/null; then
+        umount "$work/probe/merged"
+        storage=overlay2
+    else
+        storage=vfs
+    fi
+    rm -rf "$work/probe"
+fi
+
 started=$SECONDS
-dockerd --storage-driver=vfs --iptables=false --ip6tables=false --bridge=none \
-    --data-root "$INET_DOCKER_CACHE/dockerd" --exec-root "$work/exec" --pidfile "$work/dockerd.pid" \
+dockerd --storage-driver="$storage" --iptables=false --ip6tables=false --bridge=none \
+    --data-root "$INET_DOCKER_CACHE/dockerd-$storage" --exec-root "$work/exec" --pidfile "$work/dockerd.pid" \
     -H "$DOCKER_HOST" >"$work/dockerd.log" 2>&1 &
 dockerd_pid=$!
 for _ in $(seq 120); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
 docker info >/dev/null || { say "dockerd did not answer on $DOCKER_HOST"; exit 1; }
-say "dockerd $dockerd_pid on $DOCKER_HOST ($((SECONDS - started)) s)"
+say "dockerd $dockerd_pid ($storage) on $DOCKER_HOST ($((SECONDS - started)) s)"
 
 base="$(scripts/docker_base.sh | tail -1)"
 PIP="${PYTHON%/python}/pip" scripts/docker_wheels.sh deploy/wheels 2> >(grep -v '^WARNING: Location' >&2)
@@ -65,7 +80,7 @@ say "docker build $IMAGE from $base"
 # The dependency stage gets a tag of its own, so that the prune below keeps it as the next run's cache.
 docker build -q --network host --build-arg "BASE_IMAGE=$base" --target venv -t "$IMAGE-venv" deploy/ >/dev/null
 docker build -q --network host --build-arg "BASE_IMAGE=$base" -t "$IMAGE" deploy/ >/dev/null
-# The previous run's image, now untagged, goes (vfs keeps a full copy of every layer).
+# The previous run's image, now untagged, goes (with vfs every layer is a full copy).
 docker image prune -f >/dev/null
 say "image ready ($((SECONDS - started)) s)"
 

@@ -164,14 +164,15 @@ def test_the_services_reach_the_router_by_name_or_on_loopback() -> None:
     assert merged["router"]["command"] == ["router", "--listen=tcp/127.0.0.1:${INET_ROUTER_PORT:-7447}"]
 
 
-@pytest.mark.skipif(
-    shutil.which("docker-compose") is None, reason="no docker-compose (scripts/setup_system.sh)"
-)
-def test_docker_compose_accepts_both_files() -> None:
-    files = ["-f", str(COMPOSE), "-f", str(HOST)]
-    for args in (["-f", str(COMPOSE)], files):
-        run = subprocess.run(["docker-compose", *args, "config", "-q"], capture_output=True, text=True)
-        assert run.returncode == 0, run.stderr
+_NO_COMPOSE = shutil.which("docker-compose") is None
+
+
+@pytest.mark.skipif(_NO_COMPOSE, reason="no docker-compose (scripts/setup_system.sh)")
+@pytest.mark.parametrize("override", [None, *sorted(p.name for p in DEPLOY.glob("compose.*.yaml"))])
+def test_docker_compose_accepts_the_file_and_each_override(override: str | None) -> None:
+    files = ["-f", str(COMPOSE)] + (["-f", str(DEPLOY / override)] if override else [])
+    run = subprocess.run(["docker-compose", *files, "config", "-q"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
 
 
 def _prometheus_configs() -> list[Path]:
