@@ -7,7 +7,10 @@ in the services. The batches (64 rendered RC-8 expert steps each) are numbered b
 the clock starts, so the figures time encode, bus, decode, journal and ack, not the env or the
 actor's image compression. Actors are threads of this process, each with its own session (the
 in-process bus has no other kind). Over Zenoh every session is a client of an `instructionet router`
-subprocess on 127.0.0.1, so each batch and each ack crosses loopback TCP twice.
+subprocess on 127.0.0.1, so each batch and each ack crosses loopback TCP twice. Both buses run with a
+0.5 ms GIL switch interval (SWITCH_INTERVAL). Wall-clock rates on a shared machine swing with its load,
+so each bus is run in back-to-back pairs and the CPU time per batch (this process and the router) is
+reported beside them.
 """
 
 from __future__ import annotations
@@ -53,6 +56,11 @@ RESEND_AFTER = 60.0
 """Every batch is numbered at time 0 of its run's clock, so its resend timer runs from the start: longer
 than a whole run even on a loaded machine, so that on a healthy bus nothing is resent (`resends`)."""
 DEADLINE = 120.0
+SWITCH_INTERVAL = 0.0005
+"""Seconds a thread holds the GIL while another waits (Python's default is 5 ms). The in-process bus hands
+every message and every ack to a Python thread, which waits up to the interval for the GIL while the
+replay decodes; at 5 ms that stall made the in-process baseline slower than Zenoh, whose network threads
+need no GIL. A short interval makes the baseline closer to a bus that costs nothing, the stricter test."""
 MB = 1e6
 
 
@@ -226,6 +234,17 @@ def router(log: Path) -> Iterator[tuple[str, int]]:
         process.wait(timeout=30)
 
 
+@contextmanager
+def switch_interval(seconds: float) -> Iterator[None]:
+    """Python's GIL switch interval set to `seconds` inside the block, and restored after."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)
+
+
 def inprocess_sessions() -> Callable[[], Bus]:
     """Sessions on one fresh in-process network (one per run, as one router per run would be)."""
     network = InProcessNetwork()
@@ -242,9 +261,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     runs: dict[str, list[Result]] = {}
     overheads: dict[int, list[float]] = {1: [], 2: []}
     cpu_overheads: dict[int, list[float]] = {1: [], 2: []}
-    with tempfile.TemporaryDirectory() as folder, router(Path(folder) / "router.log") as (endpoint, pid):
+    with (
+        tempfile.TemporaryDirectory() as folder,
+        router(Path(folder) / "router.log") as (endpoint, pid),
+        switch_interval(SWITCH_INTERVAL),
+    ):
         # Pinned after the router started: it is a process of its own, as in `instructionet up`.
-        print(f"bus: {pin_cores(args.cores)}; router on {endpoint} (its own process, unpinned)")
+        print(
+            f"bus: {pin_cores(args.cores)}; router on {endpoint} (its own process, unpinned); "
+            f"GIL switch interval {SWITCH_INTERVAL * 1000:g} ms"
+        )
         buses: dict[str, Callable[[], Callable[[], Bus]]] = {
             "inprocess": inprocess_sessions,
             "zenoh": lambda: lambda: MeteredBus(ZenohBus(connect=[endpoint]), CollectorRegistry()),
