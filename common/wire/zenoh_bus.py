@@ -228,7 +228,10 @@ class ZenohBus:
         for handle in reversed(handles):
             handle.close()
         for publisher in publishers:
-            publisher.undeclare()
+            try:
+                publisher.undeclare()
+            except (RuntimeError, zenoh.ZError) as exc:  # a callback is publishing on it right now
+                log.debug("publisher undeclare at close: %s (the session's close takes it)", exc)
         self._session.close()
 
     def __enter__(self) -> ZenohBus:
