@@ -8,6 +8,7 @@ import socket
 import statistics
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from bench.common import parse_args, report
@@ -82,9 +83,12 @@ def measure(actors: int, folder: Path, warmup: float, window: float, windows: in
         launcher.stop()
 
 
-def main() -> None:
-    """Run 1 actor, then 2 actors, each through its own `instructionet up`."""
-    args = parse_args(__doc__ or "", extra=None)
+def main(argv: Sequence[str] | None = None) -> None:
+    """Run 1 actor, then 2 actors, each through its own `instructionet up`.
+
+    --cores is accepted and ignored: the services are separate processes with the whole machine.
+    """
+    args = parse_args(__doc__ or "", argv)
     warmup, window, windows = (3.0, 10.0, 1) if args.quick else (15.0, 20.0, 3)
     print(
         f"instructionet up, rc2-cpu (tiny policy, 8 envs per actor), alpha 0.75, limiter off, "

@@ -28,6 +28,7 @@ CONTRACTS = {
         "mb_per_s_zenoh_1",
         "mb_per_s_zenoh_2",
     },
+    "pipeline": {"env_steps_per_s_1", "env_steps_per_s_2", "learner_samples_per_s"},
     "codec": {
         "batch_bytes",
         "batch_encode_mb_per_s",
