@@ -46,4 +46,6 @@ if [[ ! -s "$TARBALL" ]]; then
 fi
 say "docker import $TARBALL as $TAG"
 docker import --change 'ENV LANG=C.UTF-8' --change 'CMD ["/bin/bash"]' "$TARBALL" "$TAG" >/dev/null
+# Base images of earlier recipes: untagged (the layers the cached builds use stay until pruned).
+docker image ls --format '{{.Repository}}:{{.Tag}}' instructionet-base | grep -vxF "$TAG" | xargs -r docker image rm >/dev/null || true
 echo "$TAG"

@@ -44,7 +44,9 @@ cleanup() {
     if [[ $status -ne 0 && -f "$work/dockerd.log" ]]; then
         say "dockerd's last lines:"; tail -15 "$work/dockerd.log" >&2
     fi
-    rm -rf "$work"
+    # dockerd leaves its network namespace files mounted under the exec root.
+    findmnt -rn -o TARGET | grep -F "$work/" | sort -r | xargs -r -n1 umount -l 2>/dev/null || true
+    rm -rf "$work" || say "could not remove $work"
     exit "$status"
 }
 trap cleanup EXIT

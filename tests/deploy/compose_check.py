@@ -109,6 +109,10 @@ def _actors_up(prom: Prometheus, actors_file: Path, actor_range: list[int], coun
     return len(ports) == count and prom.all_up({"replay": 1, "learner": 1, "evaluator": 1, "actor": count})
 
 
+def _say(started: float, text: str) -> None:
+    print(f"compose_check: {time.monotonic() - started:6.1f} s  {text}", flush=True)
+
+
 def _run(
     prom: Prometheus, project: str, env: dict[str, str], actors_file: Path, actor_range: list[int]
 ) -> dict[str, float]:
@@ -116,18 +120,21 @@ def _run(
     compose(project, env, "up", "-d", "--no-build", "--scale", "actor=1")
     wait_for("every target up (1 actor)", lambda: _actors_up(prom, actors_file, actor_range, 1), 180, every=2)
     up_s = time.monotonic() - started
+    _say(started, "every target up with 1 actor")
     wait_for(
         "the first trained weights (version >= 1)",
         lambda: prom.value("inet_learner_policy_version >= 1"),
         180,
     )
     first_weights_s = time.monotonic() - started
+    _say(started, "the learner published version 1")
     wait_for("env steps rising", lambda: prom.positive("sum(increase(inet_actor_env_steps_total[10s]))"), 60)
     wait_for("train steps rising", lambda: prom.positive("increase(inet_learner_train_steps_total[10s])"), 60)
     time.sleep(WINDOW)
     env_1 = prom.value(f"sum(rate(inet_actor_env_steps_total[{WINDOW}s]))") or 0.0
     samples_1 = prom.value(f"rate(inet_learner_samples_total[{WINDOW}s])") or 0.0
     version_1 = prom.value("inet_learner_policy_version") or 0.0
+    _say(started, f"1 actor: {env_1:.1f} env steps/s, {samples_1:.1f} samples/s; scaling to 2")
 
     compose(project, env, "up", "-d", "--no-build", "--no-recreate", "--scale", "actor=2")
     wait_for(
@@ -142,6 +149,7 @@ def _run(
     env_2 = prom.value(f"sum(rate(inet_actor_env_steps_total[{WINDOW}s]))") or 0.0
     samples_2 = prom.value(f"rate(inet_learner_samples_total[{WINDOW}s])") or 0.0
     version_2 = prom.value("inet_learner_policy_version") or 0.0
+    _say(started, f"2 actors: {env_2:.1f} env steps/s, {samples_2:.1f} samples/s")
     assert version_2 > version_1 >= 1, f"weight versions did not advance: {version_1} then {version_2}"
     acting = [value for _, value in prom.query("inet_actor_policy_version")]
     assert len(acting) == 2 and min(acting) >= 1, f"actors act with versions {acting}"
@@ -151,9 +159,8 @@ def _run(
     found = wait_for("an evaluation MCAP in the eval volume", lambda: sorted(mcap.glob("eval-v*.mcap")), 180)
     evaluated = prom.value("inet_evaluator_policy_version")
     assert evaluated is not None and evaluated >= 0, f"inet_evaluator_policy_version {evaluated}"
-    print(
-        f"compose_check: every target up, versions {version_1:g} -> {version_2:g}, {found[0].name}",
-        flush=True,
+    _say(
+        started, f"versions {version_1:g} -> {version_2:g}, both actors acting, {found[0].name} in the volume"
     )
     return {
         "up_to_targets_s": round(up_s, 1),
