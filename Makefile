@@ -23,11 +23,12 @@ SHELL := bash
 .DEFAULT_GOAL := help
 .DELETE_ON_ERROR:
 
-.PHONY: help setup test demo lint format typecheck bench bench-deps clean distclean
+.PHONY: help setup test demo lint format typecheck bench bench-deps test-compose clean distclean
 
 help:
 	@echo "make setup      system EGL libs (if missing), .venv, pip install -e '.[dev]'"
 	@echo "make test       lint + format check + mypy + pytest (the one test command)"
+	@echo "make test-compose  a real docker compose run of deploy/ (root; dockerd, Prometheus; .ci/run)"
 	@echo "make demo       small RC dataset + LDraw export (instructionet demo)"
 	@echo "make lint       ruff check + ruff format --check"
 	@echo "make format     ruff format + ruff check --fix (rewrites files)"
@@ -56,6 +57,11 @@ test: setup
 	"$(BIN)/ruff" format --check .
 	"$(BIN)/mypy"
 	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} "$(BIN)/pytest" -n $(PYTEST_WORKERS) $(PYTEST_ARGS)
+
+# deploy/compose.yaml really up (scripts/test_compose.sh): its own dockerd, the image from host wheels,
+# 1 then 2 actors, checked through Prometheus; prints the run's figures as one JSON line. Needs root.
+test-compose: setup
+	bash scripts/test_compose.sh
 
 demo: setup
 	"$(BIN)/instructionet" demo
