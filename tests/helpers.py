@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import collections
 import os
 import re
 import signal
 import socket
 import subprocess
 import sys
+import threading
 from collections.abc import Mapping, Sequence
 
 import pytest
@@ -92,3 +94,28 @@ def first_line(process: subprocess.Popen[str], pattern: str) -> re.Match[str]:
             return found
         read.append(line)
     raise AssertionError(f"the process ended without printing {pattern!r}:\n{''.join(read)}")
+
+
+class Followed:
+    """The last lines a process printed, read by a daemon thread until the pipe closes."""
+
+    def __init__(self, process: subprocess.Popen[str], keep: int) -> None:
+        assert process.stdout is not None
+        stream = process.stdout
+        self.lines: collections.deque[str] = collections.deque(maxlen=keep)
+        self._thread = threading.Thread(target=lambda: self.lines.extend(stream), daemon=True)
+        self._thread.start()
+
+    def text(self, wait: float = 0.0) -> str:
+        """What was kept; with `wait`, first up to that many seconds for the pipe to close."""
+        self._thread.join(wait)
+        return "".join(self.lines)
+
+
+def follow(process: subprocess.Popen[str], keep: int = 200) -> Followed:
+    """Read the rest of what the process prints in a daemon thread, keeping its last `keep` lines.
+
+    A service that prints status lines into a pipe nobody reads blocks once the pipe is full; tests
+    that run services for minutes follow them (and show the kept lines when something fails).
+    """
+    return Followed(process, keep)

@@ -19,7 +19,7 @@ from common.wire.codec import decode
 from common.wire.messages import Transition
 from services.launcher.progress import scrape, total
 from services.replay.core import ReplayCore
-from tests.helpers import command, free_port
+from tests.helpers import command, follow, free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.egl]
 
@@ -35,6 +35,7 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
         "--metrics-base", str(base), "--samples-per-insert", "0", "--min-size", "64", "--publish-every", "1",
         "--eval-every", "2", "--eval-episodes", "1",
     )  # fmt: skip
+    output = follow(up)
     try:
         learner = f"http://127.0.0.1:{base + 1}/metrics"
         actors = [f"http://127.0.0.1:{base + 3 + i}/metrics" for i in range(2)]
@@ -44,7 +45,7 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
             and (out / "eval" / "results.csv").exists()
             and list((out / "eval" / "mcap").glob("*.mcap"))
         ):
-            assert up.poll() is None, up.communicate()[0]
+            assert up.poll() is None, output.text()
             assert time.monotonic() < deadline, "no 3 weight versions and an evaluation in time"
             time.sleep(1)
         exports = {
@@ -55,7 +56,8 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
         acked = [_metric(url, "inet_actor_batches_total", result="acked") for url in actors]
     finally:
         up.send_signal(signal.SIGINT)  # what Ctrl-C does
-        printed, _ = up.communicate(timeout=120)
+        up.wait(timeout=120)
+    printed = output.text(wait=10)
     assert up.returncode == 0, printed
     assert alive == 2 and all(a > 0 for a in acked)
     for name, text in exports.items():  # Prometheus' own linter on every service's real /metrics

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 import signal
+import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -10,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from services.launcher.progress import scrape, total
-from tests.helpers import command, first_line, free_port, stop
+from tests.helpers import Followed, command, first_line, follow, free_port
 
 pytestmark = [pytest.mark.slow, pytest.mark.egl]
 RUN = "faults"
@@ -20,11 +22,41 @@ def _metric(port: int, name: str, **labels: str) -> float:
     return total(scrape(f"http://127.0.0.1:{port}/metrics"), name, **labels) or 0.0
 
 
-def _until(condition: Callable[[], bool], what: str, seconds: float = 240.0) -> None:
-    deadline = time.monotonic() + seconds
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.5)
+class _Services:
+    """The processes of the test by name, each one's output followed so that no pipe fills up."""
+
+    def __init__(self) -> None:
+        self.running: dict[str, subprocess.Popen[str]] = {}
+        self.output: dict[str, Followed] = {}
+
+    def start(self, name: str, *args: str, first: str | None = None) -> re.Match[str] | None:
+        """Start `instructionet ARGS`; with `first`, wait for the line it matches, read before following."""
+        process = command(*args)
+        self.running[name] = process
+        found = None if first is None else first_line(process, first)
+        self.output[name] = follow(process)
+        return found
+
+    def kill(self, name: str) -> None:
+        """SIGKILL: no cleanup at all."""
+        process = self.running.pop(name)
+        process.kill()
+        process.wait()
+
+    def stop(self, name: str) -> int:
+        """SIGTERM, then wait; the exit status."""
+        process = self.running.pop(name)
+        process.send_signal(signal.SIGTERM)
+        return process.wait(timeout=90)
+
+    def tails(self) -> str:
+        return "\n".join(f"--- {n}\n" + "".join(list(f.lines)[-8:]) for n, f in self.output.items())
+
+    def until(self, condition: Callable[[], bool], what: str, seconds: float = 240.0) -> None:
+        deadline = time.monotonic() + seconds
+        while not condition():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}\n{self.tails()}"
+            time.sleep(0.5)
 
 
 def test_services_survive_killed_actors_a_killed_replay_and_a_bounced_router(tmp_path: Path) -> None:
@@ -32,64 +64,57 @@ def test_services_survive_killed_actors_a_killed_replay_and_a_bounced_router(tmp
     bus = ["--connect", endpoint, "--run", RUN]
     ports = {name: free_port() for name in ("replay", "learner", "actor_a", "actor_b")}
     replay_args = [
-        "replay", *bus, "--dir", str(tmp_path / "replay"), "--min-size", "64", "--status-every", "1",
+        "replay", *bus, "--dir", str(tmp_path / "replay"), "--min-size", "64", "--status-every", "5",
         "--metrics-port", str(ports["replay"]),
     ]  # fmt: skip
-    actor_args = [*bus, "--envs", "2", "--status-every", "1"]
-    router = command("router", "--listen", endpoint)
-    first_line(router, "listening")
-    replay = command(*replay_args)
-    learner = command(
-        "learner", *bus, "--dir", str(tmp_path / "learner"), "--publish-every", "1", "--device", "cpu",
-        "--metrics-port", str(ports["learner"]),
-    )  # fmt: skip
-    actor_a = command("actor", *actor_args, "--name", "a", "--metrics-port", str(ports["actor_a"]))
-    running = [router, replay, learner, actor_a]
+    actor_args = ["actor", *bus, "--envs", "2", "--status-every", "5"]
+    services = _Services()
+    version = lambda: _metric(ports["learner"], "inet_learner_policy_version")  # noqa: E731
+    inserted = lambda: _metric(ports["replay"], "inet_replay_inserts_total")  # noqa: E731
     try:
-        version = lambda: _metric(ports["learner"], "inet_learner_policy_version")  # noqa: E731
-        inserted = lambda: _metric(ports["replay"], "inet_replay_inserts_total")  # noqa: E731
-        _until(lambda: version() >= 2, "two weight versions")
+        services.start("router", "router", "--listen", endpoint, first="listening")
+        services.start("replay", *replay_args)
+        services.start(
+            "learner", "learner", *bus, "--dir", str(tmp_path / "learner"), "--publish-every", "1",
+            "--device", "cpu", "--status-every", "5", "--metrics-port", str(ports["learner"]),
+        )  # fmt: skip
+        services.start("actor_a", *actor_args, "--name", "a", "--metrics-port", str(ports["actor_a"]))
+        services.until(lambda: version() >= 2, "two weight versions")
 
         # kill -9 an actor: the replay and the learner go on; a new actor joins with current weights.
-        actor_a.kill()
-        actor_a.wait()
-        running.remove(actor_a)
-        acked = 64 * _metric(ports["actor_a"], "inet_actor_batches_total", result="acked")  # gone: 0
+        services.kill("actor_a")
         now_version, now_inserted = version(), inserted()
-        actor_b = command("actor", *actor_args, "--name", "b", "--metrics-port", str(ports["actor_b"]))
-        running.append(actor_b)
-        joined = int(first_line(actor_b, r"policy version (\d+), connected").group(1))
-        assert joined >= now_version - 1 >= 1  # acting with the learner's weights from its first step
-        _until(lambda: inserted() > now_inserted and version() > now_version, "replay and learner going on")
+        joined = services.start(
+            "actor_b", *actor_args, "--name", "b", "--metrics-port", str(ports["actor_b"]),
+            first=r"policy version (\d+), connected",
+        )  # fmt: skip
+        assert joined is not None and int(joined.group(1)) >= now_version - 1 >= 1, joined
+        services.until(
+            lambda: inserted() > now_inserted and version() > now_version, "replay and learner going on"
+        )
 
         # kill -9 the replay: every transition it acknowledged is back after the restart.
         acked = 64 * _metric(ports["actor_b"], "inet_actor_batches_total", result="acked")
         held = inserted()
-        replay.kill()
-        replay.wait()
-        running.remove(replay)
-        replay = command(*replay_args)
-        running.append(replay)
-        restored = int(first_line(replay, r"(\d+) transitions restored").group(1))
-        assert restored >= max(acked, 1) and restored >= held
-        _until(lambda: inserted() > restored, "inserts after the replay's restart")
+        services.kill("replay")
+        line = services.start("replay", *replay_args, first=r"(\d+) transitions restored")
+        assert line is not None
+        restored = int(line.group(1))
+        assert restored >= max(acked, 1) and restored >= held, (line.string, acked, held)
+        services.until(lambda: inserted() > restored, "inserts after the replay's restart")
 
         # Stop the router for a few seconds: every service reconnects by itself.
-        stop(router)
-        running.remove(router)
+        assert services.stop("router") == 0
         time.sleep(3)
-        router = command("router", "--listen", endpoint)
-        running.append(router)
-        first_line(router, "listening")
+        services.start("router", "router", "--listen", endpoint, first="listening")
         after_inserted, after_version = inserted(), version()
-        _until(
+        services.until(
             lambda: inserted() > after_inserted and version() > after_version,
             "work after the router's return",
         )
+        statuses = {name: services.stop(name) for name in ("actor_b", "learner", "replay", "router")}
+        assert set(statuses.values()) == {0}, (statuses, services.tails())
     finally:
-        for process in reversed(running):
-            if process.poll() is None:
-                process.send_signal(signal.SIGTERM)
-        for process in running:
-            process.communicate(timeout=60)
-    assert all(p.returncode == 0 for p in running), [p.returncode for p in running]
+        for process in services.running.values():
+            process.kill()
+            process.wait()
