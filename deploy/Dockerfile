@@ -28,7 +28,7 @@ RUN packages="libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libxrender1"; \
         && rm -rf /var/lib/apt/lists/*; \
     fi
 # Settings before the files: with the vfs storage driver every step copies the whole image, so the steps
-# a source change re-runs are kept to one, the last.
+# a source change re-runs are kept to the last ones.
 ENV PATH=/opt/instructionet/bin:$PATH \
     PYTHONPATH=/opt/instructionet/app \
     PYOPENGL_PLATFORM=egl \
@@ -37,8 +37,8 @@ ENV PATH=/opt/instructionet/bin:$PATH \
 WORKDIR /data
 ENTRYPOINT ["docker-entrypoint.sh"]
 CMD ["--help"]
-COPY docker-entrypoint.sh /usr/local/bin/docker-entrypoint.sh
 COPY --from=venv /opt/instructionet /opt/instructionet
+COPY docker-entrypoint.sh /usr/local/bin/docker-entrypoint.sh
 # The project: the unpacked instructionet wheel on PYTHONPATH (with its dist-info, so `instructionet
 # --version` knows it); only this layer is rebuilt when the source changes.
 COPY ${WHEELS}/app/ /opt/instructionet/app/

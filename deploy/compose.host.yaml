@@ -5,7 +5,8 @@
 # Ports (environment): INET_ROUTER_PORT 7447, INET_REPLAY_METRICS_PORT 9102, INET_LEARNER_METRICS_PORT
 # 9103, INET_EVALUATOR_METRICS_PORT 9104, INET_ACTOR_METRICS_PORTS 9105-9120.
 # Scaled actors share the host's ports, so each replica's entrypoint takes the first free port of
-# INET_ACTOR_METRICS_PORTS (docker-entrypoint.sh) instead of the fixed 9105.
+# INET_ACTOR_METRICS_PORTS (docker-entrypoint.sh; claimed by a flock in the shared volume actor-ports)
+# instead of the fixed 9105.
 
 x-host: &host
   network_mode: host
@@ -47,6 +48,9 @@ services:
     environment:
       INET_CONNECT: tcp/127.0.0.1:${INET_ROUTER_PORT:-7447}
       INET_METRICS_PORTS: ${INET_ACTOR_METRICS_PORTS:-9105-9120}
+      INET_METRICS_PORT_LOCKS: /run/inet-ports
+    # Shared by the replicas: the entrypoint's port claims (a flock per port).
+    volumes: [actor-ports:/run/inet-ports]
     command:
       - actor
       - --run=${INET_RUN:-default}
@@ -69,3 +73,6 @@ services:
     profiles: [bridge]
   grafana:
     profiles: [bridge]
+
+volumes:
+  actor-ports:
