@@ -83,6 +83,43 @@ def measure(actors: int, folder: Path, warmup: float, window: float, windows: in
         launcher.stop()
 
 
+def actor_alone(seconds: float) -> float:
+    """Env steps/s of one actor core alone in this process (8 envs, alpha 0.75, untrained tiny weights).
+
+    The same ticks and batches as `instructionet actor`, without the other services on the machine:
+    what one actor process does on a core of its own, the figure the 2-core `up` runs cannot show.
+    """
+    import torch
+
+    from common.env.break_and_make import BreakAndMakeEnv
+    from common.policy.network import InstructioNet
+    from common.rollout.pool import EnvPool
+    from common.train.config import train_preset
+    from common.train.loop import policy_config_for
+    from common.wire.codec import encode
+    from common.wire.weights import to_weights
+    from services.actor.core import ActorCore
+    from services.actor.outbox import Outbox
+
+    torch.set_num_threads(1)
+    config = train_preset("rc2-cpu")
+    pool = EnvPool(
+        [BreakAndMakeEnv(dataset=config.dataset, split="train") for _ in range(config.envs)], seed=1
+    )
+    core = ActorCore(pool, Outbox("bench", max_pending=1 << 30), alpha=0.75)
+    core.load_weights(to_weights(InstructioNet(policy_config_for(config)), "bench", 1))
+    for _ in range(5):  # shader compiles, first resets
+        core.tick()
+    start, first = time.perf_counter(), core.steps
+    while time.perf_counter() - start < seconds:
+        for batch in core.tick().batches:
+            encode(batch)
+    rate = (core.steps - first) / (time.perf_counter() - start)
+    for env in pool.envs:
+        env.close()
+    return rate
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Run 1 actor, then 2 actors, each through its own `instructionet up`.
 
@@ -99,6 +136,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(f"1 actor:  {one:.1f} env steps/s into the replay, learner {samples_one:.1f} samples/s")
         two, samples_two = measure(2, Path(tmp), warmup, window, windows)
         print(f"2 actors: {two:.1f} env steps/s into the replay, learner {samples_two:.1f} samples/s")
+    alone = actor_alone(5.0 if args.quick else 20.0)
+    print(f"1 actor core alone in this process: {alone:.1f} env steps/s")
     print(f"paper's rig: about {PAPER_RIG_ENV_STEPS_PER_S:g} env steps/s (32 envs, one GPU)")
     report(
         "pipeline",
@@ -108,6 +147,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             "env_steps_2_vs_1": round(two / one, 3) if one else 0.0,
             "learner_samples_per_s": round(statistics.median([samples_one, samples_two]), 1),
             "env_steps_1_vs_paper_rig": round(one / PAPER_RIG_ENV_STEPS_PER_S, 3),
+            "actor_alone_env_steps_per_s": round(alone, 1),
         },
         {
             "env_steps_per_s_1": "env steps/s",
@@ -115,6 +155,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             "env_steps_2_vs_1": "ratio",
             "learner_samples_per_s": "samples/s",
             "env_steps_1_vs_paper_rig": "ratio to 46 env steps/s",
+            "actor_alone_env_steps_per_s": "env steps/s",
         },
     )
 
