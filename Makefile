@@ -29,7 +29,7 @@ help:
 	@echo "make setup      system EGL libs (if missing), .venv, pip install -e '.[dev]'"
 	@echo "make test       lint + format check + mypy + pytest (the one test command)"
 	@echo "make test-compose  a real docker compose run of deploy/ (root; dockerd, Prometheus; .ci/run)"
-	@echo "make demo       small RC dataset + LDraw export (instructionet demo)"
+	@echo "make demo       the whole system on this machine for DEMO_MINUTES (instructionet up), then its evaluations"
 	@echo "make lint       ruff check + ruff format --check"
 	@echo "make format     ruff format + ruff check --fix (rewrites files)"
 	@echo "make typecheck  mypy"
@@ -63,8 +63,10 @@ test: setup
 test-compose: setup
 	bash scripts/test_compose.sh
 
+# The embedded default for a bounded time: every service as a process, then the evaluation table.
+DEMO_MINUTES ?= 4
 demo: setup
-	"$(BIN)/instructionet" demo
+	"$(BIN)/instructionet" up --out runs/demo --minutes $(DEMO_MINUTES) --publish-every 10 --eval-every 2
 
 lint: setup
 	"$(BIN)/ruff" check .
