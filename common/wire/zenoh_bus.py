@@ -11,6 +11,7 @@ from typing import Any
 
 import zenoh
 
+from common.errors import InstructioNetError
 from common.wire.bus import ENCODING, Handle, LivelinessCallback, QueryHandler, SampleCallback
 
 log = logging.getLogger(__name__)
@@ -177,6 +178,10 @@ class ZenohBus:
             payload = b"" if query.payload is None else query.payload.to_bytes()
             try:
                 reply = handler(payload)
+            except InstructioNetError as exc:  # an expected refusal (bad request, not ready): one line
+                log.info("queryable of %s refused a query: %s", key_expr, exc)
+                query.reply_err(f"{type(exc).__name__}: {exc}")
+                return
             except Exception as exc:
                 log.exception("queryable of %s raised", key_expr)
                 query.reply_err(f"{type(exc).__name__}: {exc}")

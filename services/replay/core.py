@@ -19,7 +19,7 @@ from common.train.replay import ReplayStore
 from common.wire.codec import decode, encode
 from common.wire.messages import Ack, SampleBatch, TransitionBatch
 from services.replay.journal import Journal
-from services.replay.limiter import SamplesPerInsert
+from services.replay.limiter import RateLimitTimeout, SamplesPerInsert
 
 
 class SeenBatches:
@@ -130,11 +130,14 @@ class ReplayCore:
         """`count` transitions drawn uniformly, once the rate limiter allows them.
 
         Raises:
-            RateLimitTimeout: not enough new data within `timeout` seconds (or below the minimum size).
+            RateLimitTimeout: not enough new data within `timeout` seconds (or below the minimum size),
+                or, without a limiter, an empty store.
         """
         if self.limiter is not None:
             self.limiter.await_sample(count, timeout)
         with self._store_lock:
+            if not len(self.store):  # only without a limiter, whose minimum size is at least 1
+                raise RateLimitTimeout("no transitions stored yet")
             return self.store.sample(count, rng)
 
     def release(self) -> None:

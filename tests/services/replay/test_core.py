@@ -104,3 +104,10 @@ def test_seen_batches_fold_into_a_watermark() -> None:
         seen.add("a", seq)
     assert ("a", 1) in seen and ("a", 3) not in seen and ("a", 4) in seen and ("b", 0) not in seen
     assert seen._low["a"] == 3 and seen._above["a"] == {4}
+
+
+def test_sampling_an_empty_store_without_a_limiter_is_a_rate_limit_refusal(tmp_path: Path) -> None:
+    core = ReplayCore(tmp_path, 100)
+    with pytest.raises(RateLimitTimeout, match="no transitions stored yet"):
+        core.sample(4, np.random.default_rng(0))
+    core.close()
