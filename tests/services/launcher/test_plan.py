@@ -13,6 +13,7 @@ from common.errors import InstructioNetError
 from common.train.config import TrainConfigError, train_preset
 from services.launcher.main import Launcher
 from services.launcher.plan import UpConfig, plan
+from tests.helpers import fails
 
 
 def test_every_service_gets_a_command_line_the_real_parser_accepts(tmp_path: Path) -> None:
@@ -67,3 +68,14 @@ def test_a_port_in_use_is_named_and_nothing_starts(tmp_path: Path) -> None:
         with pytest.raises(InstructioNetError, match=f"port\\(s\\) {port} "):
             launcher.start()
     assert launcher.running == {} and not (tmp_path / "run").exists()
+
+
+def test_the_command_refuses_bad_values_with_an_error_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = str(tmp_path / "run")
+    fails(["up", "--preset", "rc99", "--out", out], capsys, "unknown training preset 'rc99'")
+    fails(["up", "--actors", "0", "--out", out], capsys, "--actors", "1..64")
+    fails(["up", "--alpha", "1.5", "--out", out], capsys, "--alpha", "[0, 1]")
+    fails(["up", "--run", "a/b", "--out", out], capsys, "--run", "'/'")
+    assert not (tmp_path / "run").exists()
