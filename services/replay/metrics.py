@@ -8,8 +8,8 @@ from prometheus_client import CollectorRegistry, Counter, Gauge
 class ReplayMetrics:
     """What the replay service exports; each service gets its own registry (no global state in tests).
 
-    Labels are bounded: `reason` takes the codec's rejection reasons plus "rate_limited", `result`
-    "stored" or "duplicate", and `side` "insert" or "sample".
+    Labels are bounded: `reason` takes the codec's rejection reasons plus "rate_limited" and
+    "overloaded", `result` "stored" or "duplicate", and `side` "insert" or "sample".
     """
 
     def __init__(self, registry: CollectorRegistry | None = None) -> None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import queue
+import threading
 from collections import Counter
 
 import numpy as np
@@ -23,7 +25,9 @@ class ReplayService:
     """Subscribes to the run's transitions and answers sample queries, over any `Bus`.
 
     Every received TransitionBatch is decoded (a malformed one is rejected and counted by reason),
-    stored durably by the core, and acknowledged on the actor's ack key. Sample queries get a
+    queued (at most `queue_size`; beyond that it is dropped unacknowledged, counted as "overloaded",
+    and its actor resends it), stored durably by one insert worker, and acknowledged on the actor's
+    ack key. Sample queries get a
     SampleBatch once the rate limiter allows it; a query that times out waiting gets an error reply,
     which the learner sees as no answer and asks again. A liveliness token announces the service.
 
@@ -34,6 +38,7 @@ class ReplayService:
         name: this replay instance's name (its liveliness token).
         sample_timeout: seconds a sample query waits for the rate limiter.
         insert_timeout: seconds an insert waits for the rate limiter before it is left unacknowledged.
+        queue_size: decoded batches waiting for the insert worker.
     """
 
     def __init__(
@@ -47,6 +52,7 @@ class ReplayService:
         insert_timeout: float = 10.0,
         seed: int = 0,
         metrics: ReplayMetrics | None = None,
+        queue_size: int = 64,
     ) -> None:
         self.bus = bus
         self.run = run
@@ -61,6 +67,13 @@ class ReplayService:
         self.metrics = metrics or ReplayMetrics()
         self._rng = np.random.default_rng(seed)
         self._waited: dict[str, float] = {}
+        # Bus threads only decode and queue: an insert may wait in the rate limiter, and a bus thread
+        # held there is one that cannot deliver the learner's sample queries (zenoh has a thread or
+        # two per core), so the limiter would wait for samples that cannot arrive. One worker inserts
+        # in arrival order; a full queue drops the batch unacknowledged, and its actor resends it.
+        self._queue: queue.Queue[TransitionBatch | None] = queue.Queue(maxsize=queue_size)
+        self._worker = threading.Thread(target=self._insert_loop, name="replay-inserts", daemon=True)
+        self._worker.start()
         self._handles: list[Handle] = [
             bus.subscribe(topics.transitions(run), self._on_transitions),
             bus.declare_queryable(topics.sample(run), self._on_sample),
@@ -78,6 +91,19 @@ class ReplayService:
             self._reject(exc.reason)
             log.warning("rejected a message on %s: %s", key, exc)
             return
+        try:
+            self._queue.put_nowait(batch)
+        except queue.Full:
+            self._reject("overloaded")
+            log.info(
+                "left batch %s/%d unacknowledged: the insert queue is full", batch.actor_run_id, batch.seq
+            )
+
+    def _insert_loop(self) -> None:
+        while (batch := self._queue.get()) is not None:
+            self._insert(batch)
+
+    def _insert(self, batch: TransitionBatch) -> None:
         try:
             ack = self.core.insert(batch, timeout=self.insert_timeout)
         except RateLimitTimeout as exc:
@@ -122,4 +148,11 @@ class ReplayService:
         self.core.release()  # undeclaring waits for running callbacks, which may wait in the limiter
         for handle in self._handles:
             handle.close()
+        while True:  # what is still queued was never acknowledged: its actors resend it
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                break
+        self._queue.put(None)
+        self._worker.join()
         self.core.close()

@@ -137,3 +137,31 @@ def test_every_kind_of_bad_message_on_both_keys_is_refused_and_counted(
     assert len(client.query(topics.sample(RUN), encode(SampleRequest("l", 2)), timeout=5)) == 1
     service.close()
     client.close()
+
+
+def test_inserts_waiting_in_the_limiter_never_hold_the_bus_and_overflow_is_left_unacked(
+    tmp_path: Path, steps: list[Step]
+) -> None:
+    network = InProcessNetwork()
+    limiter = SamplesPerInsert(ratio=1.0, min_size=4, tolerance=4)
+    core = ReplayCore(tmp_path, 1000, limiter)
+    service = ReplayService(
+        InProcessBus(network), RUN, core, sample_timeout=0.2, insert_timeout=30, queue_size=1
+    )
+    client = InProcessBus(network)
+    batches = [batch_from_steps("a", seq, steps[4 * seq : 4 * seq + 4]) for seq in range(6)]
+    for seq, batch in enumerate(batches):  # 0 and 1 go in, 2 waits in the limiter, 3 in the queue,
+        client.publish(topics.transitions(RUN), encode(batch))  # 4 and 5 overflow
+        if seq < 2:
+            _wait(lambda seq=seq: service.acked == seq + 1)
+        else:
+            time.sleep(0.2)  # the worker has taken the batch, or the queue holds it
+    _wait(lambda: service.rejected["overloaded"] == 2)
+    assert service.rejected["overloaded"] == 2 and service.acked == 2
+    # The bus still delivers: samples are served while an insert waits, and each one lets inserts on.
+    for _ in range(2):
+        assert len(client.query(topics.sample(RUN), encode(SampleRequest("l", 4)), timeout=5)) == 1
+    _wait(lambda: service.acked == 4)
+    assert service.acked == 4 and len(core.store) == 16
+    service.close()
+    client.close()
