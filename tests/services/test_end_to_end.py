@@ -1,4 +1,4 @@
-"""`instructionet up` end to end on loopback: weights advance, every transition once, replayable evals."""
+"""`instructionet up` end to end, rate limiter on: weights advance, every transition once, evals replay."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
     out, base = tmp_path / "run", free_port()
     up = command(
         "up", "--out", str(out), "--actors", "2", "--envs", "2", "--router-port", str(free_port()),
-        "--metrics-base", str(base), "--samples-per-insert", "0", "--min-size", "64", "--publish-every", "1",
+        "--metrics-base", str(base), "--min-size", "64", "--publish-every", "1",
         "--eval-every", "2", "--eval-episodes", "1",
     )  # fmt: skip
     output = follow(up)
