@@ -163,7 +163,10 @@ def test_bad_messages_are_counted_by_reason_and_the_service_still_evaluates(
     assert _wait(lambda: service.rejected["not_msgpack"] == 1)  # the late-join reply
     bad = bad_payloads(valid, max_bytes=len(valid) + 16)
     unbuildable = encode(replace(weights_of(6), config='{"width": "wide"}'))
-    learner.publish(*bad.values(), unbuildable, valid)
+    learner.publish(*bad.values(), unbuildable)
+    # the worker must try version 6 before 7 arrives: a newer version waiting would supersede it
+    assert _wait(lambda: service.rejected["bad_field"] == 1)
+    learner.publish(valid)
     assert _wait(lambda: len(learner.reports) == 1)
     (report,) = learner.reports
     assert (report.policy_version, report.episodes, report.dataset) == (7, 1, "rc-2/test")
