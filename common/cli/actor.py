@@ -6,8 +6,10 @@ import argparse
 
 from common.cli.args import (
     add_bus_options,
+    add_service_options,
     at_least,
     bus_config,
+    check_service_options,
     connect_endpoints,
     run_name,
     service_logging,
@@ -40,13 +42,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=at_least(0), default=None, help="episode seed (default: a random one)")
     p.add_argument("--device", default="cpu", help="where the policy runs (cpu or cuda)")
     p.add_argument("--threads", type=at_least(1, 256), default=1, help="torch threads (default 1)")
-    p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines")
-    p.add_argument(
-        "--metrics-port", type=at_least(0, 65535), default=9105, help="Prometheus port (0: off; default 9105)"
-    )
-    p.add_argument(
-        "--metrics-addr", default="127.0.0.1", help="address /metrics binds (0.0.0.0 in a container)"
-    )
+    add_service_options(p, metrics_port=9105)
     p.set_defaults(func=_actor)
 
 
@@ -58,12 +54,11 @@ def _actor(args: argparse.Namespace) -> int:
     from common.wire import topics
     from services.actor.main import run
 
+    check_service_options(args)
     config = train_preset(args.preset)
     alpha = config.alpha if args.alpha is None else args.alpha
     if not 0.0 <= alpha <= 1.0:
         raise InstructioNetError(f"--alpha must be in [0, 1], got {alpha}")
-    if not args.status_every > 0:
-        raise InstructioNetError(f"--status-every must be > 0, got {args.status_every}")
     try:
         topics.name("actor", args.name)
     except ValueError as exc:

@@ -130,6 +130,28 @@ def add_bus_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run", default="default", help="the training run's name: the bus key prefix")
 
 
+def add_service_options(parser: argparse.ArgumentParser, metrics_port: int) -> None:
+    """--status-every SECONDS, --metrics-port PORT (this service's default) and --metrics-addr ADDR."""
+    parser.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines")
+    parser.add_argument(
+        "--metrics-port",
+        type=at_least(0, 65535),
+        default=metrics_port,
+        help=f"Prometheus port (0: off; default {metrics_port})",
+    )
+    parser.add_argument(
+        "--metrics-addr", default="127.0.0.1", help="address /metrics binds (0.0.0.0 in a container)"
+    )
+
+
+def check_service_options(args: argparse.Namespace) -> None:
+    """The values add_service_options does not check by type; InstructioNetError naming the flag."""
+    from common.errors import InstructioNetError
+
+    if not args.status_every > 0:
+        raise InstructioNetError(f"--status-every must be > 0, got {args.status_every}")
+
+
 def run_name(args: argparse.Namespace) -> str:
     """--run, checked as a bus key chunk (InstructioNetError naming what is wrong)."""
     from common.errors import InstructioNetError

@@ -7,8 +7,10 @@ from pathlib import Path
 
 from common.cli.args import (
     add_bus_options,
+    add_service_options,
     at_least,
     bus_config,
+    check_service_options,
     connect_endpoints,
     run_name,
     service_logging,
@@ -56,13 +58,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="torch threads (default 1: on shared CPU cores more threads were measured slower)",
     )
     p.add_argument("--name", default="evaluator", help="this instance's name")
-    p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines")
-    p.add_argument(
-        "--metrics-port", type=at_least(0, 65535), default=9104, help="Prometheus port (0: off; default 9104)"
-    )
-    p.add_argument(
-        "--metrics-addr", default="127.0.0.1", help="address /metrics binds (0.0.0.0 in a container)"
-    )
+    add_service_options(p, metrics_port=9104)
     p.set_defaults(func=_evaluator)
 
 
@@ -85,6 +81,8 @@ def _evaluator(args: argparse.Namespace) -> int:
     from common.wire import topics
     from services.evaluator.main import run
 
+    check_service_options(args)
+
     config = train_preset(args.preset)
     if args.dataset is not None:
         if args.dataset not in DATASETS:
@@ -92,8 +90,6 @@ def _evaluator(args: argparse.Namespace) -> int:
                 f"--dataset: unknown dataset {args.dataset!r}; known: {', '.join(DATASETS)}"
             )
         config = train_preset(args.preset, dataset=args.dataset)
-    if not args.status_every > 0:
-        raise InstructioNetError(f"--status-every must be > 0, got {args.status_every}")
     try:
         topics.name("evaluator", args.name)
     except ValueError as exc:

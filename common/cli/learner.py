@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common.cli.args import add_bus_options, at_least, bus_config, connect_endpoints, run_name
+from common.cli.args import (
+    add_bus_options,
+    add_service_options,
+    at_least,
+    bus_config,
+    check_service_options,
+    connect_endpoints,
+    run_name,
+)
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -35,13 +43,7 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         "--batch-size", type=at_least(1), default=None, help="transitions per step (default: the preset's)"
     )
     p.add_argument("--name", default="learner", help="this instance's name")
-    p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines")
-    p.add_argument(
-        "--metrics-port", type=at_least(0), default=9103, help="Prometheus port (0: off; default 9103)"
-    )
-    p.add_argument(
-        "--metrics-addr", default="127.0.0.1", help="address /metrics binds (0.0.0.0 in a container)"
-    )
+    add_service_options(p, metrics_port=9103)
     p.add_argument(
         "--threads",
         type=at_least(1),
@@ -57,8 +59,8 @@ def _learner(args: argparse.Namespace) -> int:
     from common.wire import topics
     from services.learner.main import run
 
-    if not args.status_every > 0:
-        raise InstructioNetError(f"--status-every must be > 0, got {args.status_every}")
+    check_service_options(args)
+
     try:
         topics.name("instance", args.name)
     except ValueError as exc:

@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from common.cli.args import add_bus_options, at_least, bus_config, connect_endpoints, run_name
+from common.cli.args import (
+    add_bus_options,
+    add_service_options,
+    at_least,
+    bus_config,
+    check_service_options,
+    connect_endpoints,
+    run_name,
+)
 
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -28,19 +36,15 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--min-size", type=at_least(1), default=1024, help="transitions before the first sample")
     p.add_argument("--tolerance", type=at_least(1), default=256, help="samples either side may run ahead")
     p.add_argument("--name", default="replay", help="this instance's name")
-    p.add_argument("--status-every", type=float, default=10.0, help="seconds between status lines")
-    p.add_argument(
-        "--metrics-port", type=at_least(0), default=9102, help="Prometheus port (0: off; default 9102)"
-    )
-    p.add_argument(
-        "--metrics-addr", default="127.0.0.1", help="address /metrics binds (0.0.0.0 in a container)"
-    )
+    add_service_options(p, metrics_port=9102)
     p.set_defaults(func=_replay)
 
 
 def _replay(args: argparse.Namespace) -> int:
     from common.errors import InstructioNetError
     from services.replay.main import run
+
+    check_service_options(args)
 
     if args.samples_per_insert is not None and not args.samples_per_insert > 0:
         raise InstructioNetError(f"--samples-per-insert must be > 0, got {args.samples_per_insert}")
