@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 import uuid
 from pathlib import Path
-from types import FrameType
 
 import torch
 
@@ -21,6 +19,7 @@ from services.actor.core import ActorCore
 from services.actor.metrics import ActorMetrics
 from services.actor.outbox import Outbox
 from services.actor.service import ActorService
+from services.signals import stop_on_signals
 
 
 def _report(
@@ -67,12 +66,7 @@ def run(
     metrics = ActorMetrics()
     serve(metrics.registry, metrics_port, metrics_addr)
     bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     service: ActorService | None = None
     try:
         service = ActorService(bus, run_name, core, metrics=metrics)
@@ -100,8 +94,7 @@ def run(
             flush=True,
         )
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
         if service is not None:
             service.close()
         bus.close()

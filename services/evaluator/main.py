@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import signal
-import threading
 from pathlib import Path
-from types import FrameType
 
 import torch
 
@@ -16,6 +13,7 @@ from common.wire.zenoh_bus import ZenohBus
 from services.evaluator.core import EvaluatorCore
 from services.evaluator.metrics import EvaluatorMetrics
 from services.evaluator.service import EvaluatorService
+from services.signals import stop_on_signals
 
 
 def run(
@@ -52,12 +50,7 @@ def run(
     metrics = EvaluatorMetrics()
     bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
     serve(metrics.registry, metrics_port, metrics_addr)
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     service: EvaluatorService | None = None
     try:
         service = EvaluatorService(bus, run_name, core, every=every, name=name, metrics=metrics)
@@ -84,8 +77,7 @@ def run(
                 flush=True,
             )
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
         if service is not None:
             service.close()
         bus.close()

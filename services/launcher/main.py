@@ -11,14 +11,13 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
-from types import FrameType
 from typing import IO
 
 from common.errors import InstructioNetError
 from services.launcher.plan import HOST, Process, UpConfig, plan
 from services.launcher.progress import Progress, scrape
+from services.signals import stop_on_signals
 
 STOP_ORDER = ("actor", "evaluator", "learner", "replay", "router")
 """Producers first, so nothing is sent to a service that has already gone; the router last."""
@@ -183,14 +182,7 @@ class Launcher:
 def up(config: UpConfig, minutes: float | None = None, out: IO[str] = sys.stdout) -> int:
     """Run everything until Ctrl-C, SIGTERM or `minutes`; 0 when it all started and stopped cleanly."""
     launcher = Launcher(config, out)
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous: dict[int, Callable[..., object] | int | None] = {
-        sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
+    stop, restore_signals = stop_on_signals()
     status = 1
     try:
         launcher.start()
@@ -198,7 +190,6 @@ def up(config: UpConfig, minutes: float | None = None, out: IO[str] = sys.stdout
     finally:
         print("up: stopping", file=out, flush=True)
         status = max(status, launcher.stop())
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
     print(launcher.summary(), file=out, flush=True)
     return status

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 from pathlib import Path
-from types import FrameType
 
 import torch
 
@@ -15,6 +13,7 @@ from common.wire.zenoh_bus import ZenohBus
 from services.learner.core import LearnerCore
 from services.learner.metrics import LearnerMetrics
 from services.learner.service import LearnerService
+from services.signals import stop_on_signals
 
 
 def run(
@@ -53,7 +52,7 @@ def run(
     bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
     serve(metrics.registry, metrics_port, metrics_addr)
     service = LearnerService(bus, run_name, core, name=name, batch_size=batch_size, metrics=metrics)
-    stop = threading.Event()
+    stop, restore_signals = stop_on_signals()
     failure: list[BaseException] = []
 
     def _train() -> None:
@@ -63,10 +62,6 @@ def run(
             failure.append(exc)
             stop.set()
 
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     state = f"resumed at step {core.train_steps}" if core.resumed else "fresh"
     print(
         f"learner {name}: run {run_name!r}, preset {preset}, {core.learner_run_id} on {core.device}, "
@@ -89,8 +84,7 @@ def run(
     finally:
         stop.set()
         trainer.join()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
         service.close()
         bus.close()
         print(

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import signal
-import threading
 from pathlib import Path
-from types import FrameType
 
 from common.telemetry.metrics import serve
 from common.wire.metered import MeteredBus
@@ -14,6 +11,7 @@ from services.replay.core import ReplayCore
 from services.replay.limiter import SamplesPerInsert
 from services.replay.metrics import ReplayMetrics
 from services.replay.service import ReplayService
+from services.signals import stop_on_signals
 
 
 def run(
@@ -40,12 +38,7 @@ def run(
     bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
     serve(metrics.registry, metrics_port, metrics_addr)
     service = ReplayService(bus, run_name, core, name=name, metrics=metrics)
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     print(
         f"replay {name}: run {run_name!r}, {len(core.store)} transitions restored from {folder}, "
         f"capacity {capacity}, connected to {', '.join(connect)}"
@@ -60,8 +53,7 @@ def run(
                 flush=True,
             )
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
         service.close()
         bus.close()
         print(f"replay {name}: stopped with {core.store.inserted} inserted", flush=True)

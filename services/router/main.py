@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 
 import zenoh
 
 from common.errors import InstructioNetError
 from common.wire.zenoh_bus import zenoh_config
+from services.signals import stop_on_signals
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
@@ -40,12 +39,7 @@ def run(listen: Sequence[str], config_file: Path | None = None, ready: threading
         raise RouterError(
             f"cannot start the router on {', '.join(listen) or 'the configured endpoints'}: {exc}"
         ) from None
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore_signals = stop_on_signals()
     try:
         print(
             f"router {session.info.zid()} listening on {', '.join(listen) or 'the configured endpoints'}",
@@ -55,7 +49,6 @@ def run(listen: Sequence[str], config_file: Path | None = None, ready: threading
             ready.set()
         stop.wait()
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_signals()
         session.close()
         print("router stopped", flush=True)
