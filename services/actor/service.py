@@ -38,6 +38,7 @@ class ActorService:
         metrics: where the counters go.
         weights_timeout: seconds the first weights query waits.
         wait: seconds to sleep when blocked, before looking for acks again.
+        max_bytes: the decode limit for weights (larger ones are refused as `too_large`).
     """
 
     def __init__(
@@ -49,12 +50,14 @@ class ActorService:
         metrics: ActorMetrics | None = None,
         weights_timeout: float = 5.0,
         wait: float = 0.05,
+        max_bytes: int = WEIGHTS_MAX_BYTES,
     ) -> None:
         self.bus = bus
         self.run = run
         self.core = core
         self.metrics = metrics or ActorMetrics()
         self.wait = wait
+        self.max_bytes = max_bytes
         self.rejected: Counter[str] = Counter()
         """Messages refused, by reason (the codec's bounded reasons)."""
         self._acks: queue.SimpleQueue[Ack] = queue.SimpleQueue()
@@ -87,7 +90,7 @@ class ActorService:
 
     def _on_weights(self, key: str, payload: bytes) -> None:
         try:
-            weights = decode(payload, Weights, max_bytes=WEIGHTS_MAX_BYTES)
+            weights = decode(payload, Weights, max_bytes=self.max_bytes)
         except WireError as exc:
             self._reject(key, exc)
             return

@@ -80,11 +80,12 @@ def test_a_late_joiner_fetches_the_current_weights_and_follows_new_ones() -> Non
 def test_bad_messages_on_every_subscribed_key_are_counted_and_stepping_goes_on() -> None:
     network = InProcessNetwork()
     sender = InProcessBus(network)
-    actor = ActorService(InProcessBus(network), RUN, _core(), weights_timeout=0.1)
     weights = encode(to_weights(InstructioNet(preset("tiny")), "l", 1), max_bytes=WEIGHTS_MAX_BYTES)
+    limit = len(weights) + 16  # a 1 GiB oversized payload took longer to allocate than the test waits
+    actor = ActorService(InProcessBus(network), RUN, _core(), weights_timeout=0.1, max_bytes=limit)
     keys = {
         topics.acks(RUN, "actor-t"): bad_payloads(encode(Ack("actor-t", 0, 4, False)), DEFAULT_MAX_BYTES),
-        topics.weights(RUN): bad_payloads(weights, WEIGHTS_MAX_BYTES),
+        topics.weights(RUN): bad_payloads(weights, limit),
     }
     sent = 0
     for key, payloads in keys.items():
