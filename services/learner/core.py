@@ -1,11 +1,11 @@
 """The learner service's core, without its bus: train on sample batches, version weights, checkpoint.
 
 Versions: the first publication of a fresh folder is version 0 (the initial weights); each later one is
-the next integer. Before weights go out under a version, that version is written durably to
-`folder/published.json`, so a learner killed at any moment and restarted on the same folder never
-publishes a lower version than one that was seen: it resumes from its checkpoint, publishes the
-restored weights under the highest version it ever published (receivers that hold that version keep
-theirs; those that join late get these), then counts up from there.
+the next integer, and a version names one set of weights. Before weights go out under a version, that
+version is written durably to `folder/published.json`, so a learner killed at any moment and restarted
+on the same folder never reuses a version that may have been seen: it resumes from its checkpoint and
+publishes the restored weights under the next version after the highest it ever published (so every
+actor swaps them in, instead of keeping weights the learner no longer has), then counts up from there.
 """
 
 from __future__ import annotations
@@ -106,6 +106,7 @@ class LearnerCore:
         self.resumed = (self.folder / checkpoint.WEIGHTS).exists()
         if self.resumed:
             self._restore()
+        self._published_before = self.folder.joinpath(PUBLISHED).exists()
         self.policy_version = max(self.policy_version, self._published_record())
         self._published_step: int | None = None
         self._saved_step = self.train_steps
@@ -142,11 +143,11 @@ class LearnerCore:
         return self.train_steps % self.publish_every == 0 and self.train_steps != self._published_step
 
     def publish(self) -> Weights:
-        """The current weights under the next version (this process's first: the restored one, or 0).
+        """The current weights under the next version (0 only for a fresh folder's first publication).
 
-        The version is on disk before this returns, so a restart can never publish below it.
+        The version is on disk before this returns, so a restart can never publish it again.
         """
-        if self._published_step is not None:
+        if self._published_step is not None or self._published_before:
             self.policy_version += 1
         self._published_step = self.train_steps
         record = {"policy_version": self.policy_version, "learner_run_id": self.learner_run_id}

@@ -49,7 +49,7 @@ def test_steps_train_and_versions_count_publications(tmp_path: Path, sample: Sam
     assert json.loads((tmp_path / PUBLISHED).read_text())["policy_version"] == 1
 
 
-def test_a_restart_resumes_and_never_publishes_a_lower_version(tmp_path: Path, sample: Sampler) -> None:
+def test_a_restart_resumes_and_never_publishes_a_version_again(tmp_path: Path, sample: Sampler) -> None:
     first = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
     seen = [first.publish().policy_version]
     for step in range(3):
@@ -67,12 +67,13 @@ def test_a_restart_resumes_and_never_publishes_a_lower_version(tmp_path: Path, s
     for name, value in _weights(second).items():
         torch.testing.assert_close(value, saved[name])
     assert second.should_publish
-    assert second.publish().policy_version == 3  # the restored weights, under the highest version seen
+    assert second.publish().policy_version == 4  # the restored (step 2) weights are not version 3's
     second.step(sample(2))
-    assert second.publish().policy_version == 4
+    assert second.publish().policy_version == 5
     second.save()  # a clean stop
     third = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
-    assert (third.train_steps, third.policy_version) == (3, 4)
+    assert (third.train_steps, third.policy_version) == (3, 5)
+    assert third.publish().policy_version == 6  # even after a clean stop: version 5 is taken
 
 
 def test_another_presets_or_a_foreign_checkpoint_is_refused(tmp_path: Path) -> None:

@@ -92,10 +92,10 @@ def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
             assert time.monotonic() < deadline and restarted.poll() is None
             time.sleep(0.05)
         second_run = next(a.learner_run_id for a in announced if a.learner_run_id != first_run)
-        assert versions(second_run)[0] >= max(versions(first_run))
+        assert versions(second_run)[0] == max(versions(first_run)) + 1  # never a version twice
         (reply,) = feeder.query(topics.weights_latest(RUN), b"", timeout=10)
         latest = decode(reply, Weights, max_bytes=WEIGHTS_MAX_BYTES)
-        assert latest.learner_run_id == second_run and latest.policy_version >= max(seen)
+        assert latest.learner_run_id == second_run and latest.policy_version > max(seen)
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as response:
             exposition = response.read()
         if shutil.which("promtool"):  # Debian's prometheus package
