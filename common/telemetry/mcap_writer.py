@@ -40,12 +40,37 @@ def action_name(action: Mapping[str, Any]) -> str:
         return f"mode={value!r}"
 
 
+def remove_abandoned(folder: str | Path) -> list[Path]:
+    """Delete the temporary files that writers killed before close() left in `folder`; their paths.
+
+    A temporary file is `.<name>.mcap.<pid>.tmp`; one whose process is still alive is being written
+    and stays.
+    """
+    removed = []
+    for path in sorted(Path(folder).glob(".*.mcap.*.tmp")):
+        pid = path.name.rsplit(".", 2)[-2]
+        if pid.isdigit() and not _alive(int(pid)):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 class EpisodeLogWriter:
     """Writes episodes (Step records) into one MCAP file, atomically.
 
     The file is written under a temporary name in the same folder and renamed by close(), so a crash
-    never leaves a truncated log under the final name. Use it as a context manager: an exception in
-    the block discards the temporary file instead.
+    never leaves a truncated log under the final name (`remove_abandoned` clears what a kill left).
+    Use it as a context manager: an exception in the block discards the temporary file instead.
 
     Args:
         path: the .mcap file to create (replaced if it exists).

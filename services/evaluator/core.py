@@ -19,7 +19,7 @@ from common.policy.act import LearnedPolicy
 from common.policy.network import InstructioNet
 from common.render.protocol import SceneRenderer
 from common.rollout.episode import Step
-from common.telemetry.mcap_writer import EpisodeLogWriter
+from common.telemetry.mcap_writer import EpisodeLogWriter, remove_abandoned
 from common.train.config import TrainConfig
 from common.train.evaluate import evaluate, table
 from common.wire.messages import EvalReport, Weights
@@ -111,8 +111,8 @@ class EvaluatorCore:
     `common.train.evaluate` (the expert labelling every state for the log, unless `labels` is off),
     appends a row to `folder/results.csv`, writes every episode to `folder/mcap/eval-v<version>.mcap`
     (the format of `instructionet eval --mcap`; written under a temporary name and renamed, so a
-    half-written file never has the final name) and returns the paper's metric means as an
-    EvalReport. No bus, no metrics: the service wraps it.
+    half-written file never has the final name; a restart removes what a killed one left) and
+    returns the paper's metric means as an EvalReport. No bus, no metrics: the service wraps it.
 
     Args:
         config: the training preset (dataset, env options) the policy is evaluated on.
@@ -153,6 +153,8 @@ class EvaluatorCore:
         self.run_id = uuid.uuid4().hex[:12]
         """Unique per core (per evaluator process start)."""
         self.results = ResultsTable(self.folder / "results.csv")
+        for path in remove_abandoned(self.folder / "mcap"):  # an evaluation a kill -9 cut short
+            log.warning("removed %s, the partial log of an evaluator that was killed", path)
         self._model: InstructioNet | None = None
 
     @property

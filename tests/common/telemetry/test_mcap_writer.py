@@ -6,6 +6,8 @@ import base64
 import dataclasses
 import io
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +20,7 @@ from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy
 from common.telemetry import channels as C
 from common.telemetry.mcap_reader import EpisodeLogReader
-from common.telemetry.mcap_writer import EpisodeLogWriter
+from common.telemetry.mcap_writer import EpisodeLogWriter, remove_abandoned
 from tests.fakes import FakeRenderer
 
 TOPICS = {"/observation", "/target", "/action", "/expert", "/step", "/scores"}
@@ -185,6 +187,19 @@ def test_the_file_appears_only_when_closed_and_a_failed_block_leaves_nothing(tmp
         failing.write_episode(steps, episode_index=0, seed=0, scene_index=0, dataset="rc-2")
         raise RuntimeError("crash")
     assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["run.mcap"]
+
+
+def test_what_a_killed_writer_left_is_removed_and_a_live_writers_file_stays(tmp_path: Path) -> None:
+    killed = (
+        "import os, sys; from common.telemetry.mcap_writer import EpisodeLogWriter; "
+        "EpisodeLogWriter(sys.argv[1]); os._exit(9)"  # dies before close(), like a kill -9
+    )
+    subprocess.run([sys.executable, "-c", killed, str(tmp_path / "a.mcap")], check=False, timeout=60)
+    (abandoned,) = tmp_path.glob(".a.mcap.*.tmp")
+    with EpisodeLogWriter(tmp_path / "b.mcap") as live:
+        assert remove_abandoned(tmp_path) == [abandoned]
+        assert [p.name for p in tmp_path.iterdir()] == [live._tmp.name]
+    assert remove_abandoned(tmp_path) == [] and [p.name for p in tmp_path.iterdir()] == ["b.mcap"]
 
 
 def test_a_run_id_is_generated_when_missing(tmp_path: Path) -> None:

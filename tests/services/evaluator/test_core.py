@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import logging
+import subprocess
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -131,6 +133,19 @@ def test_a_stopped_or_failed_evaluation_writes_nothing(
     assert not (tmp_path / "results.csv").exists()  # it appears with its first row
     assert list((tmp_path / "mcap").iterdir()) == []  # no file, not even a temporary one
     assert core.evaluate(weights_of(2)).policy_version == 2  # and the core still evaluates
+
+
+def test_a_restart_removes_the_partial_log_of_a_killed_evaluator(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    partial = tmp_path / "mcap" / f".eval-v000003.mcap.{dead.pid}.tmp"
+    partial.parent.mkdir()
+    partial.write_bytes(b"\x89MCAP0\r\n")  # cut off after the magic
+    with caplog.at_level(logging.WARNING):
+        _core(tmp_path)
+    assert not partial.exists() and "partial log of an evaluator that was killed" in caplog.text
 
 
 def test_episodes_must_be_positive(tmp_path: Path) -> None:
