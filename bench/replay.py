@@ -24,7 +24,7 @@ import numpy as np
 
 from bench.common import parse_args, pin_cores, report
 from bench.scenes import rendered_steps
-from common.wire.codec import encode
+from common.wire.codec import decode, encode
 from common.wire.convert import LABEL_FIELDS, batch_from_steps, training_pairs
 from common.wire.messages import TransitionBatch
 from services.replay.core import ReplayCore
@@ -42,12 +42,16 @@ def batches(dataset: str, count: int) -> list[TransitionBatch]:
 
 
 def inserts_per_s(items: list[TransitionBatch], capacity: int) -> float:
-    """Transitions/s through ReplayCore.insert with fsync (a fresh journal in a temporary folder)."""
+    """Transitions/s as the replay service takes them: payload decoded, then inserted with fsync.
+
+    The journal is fresh, in a temporary folder; the payloads are encoded beforehand, as actors do.
+    """
+    payloads = [encode(batch) for batch in items]  # what the actors send (encoded on their side)
     with tempfile.TemporaryDirectory() as folder:
         core = ReplayCore(folder, capacity)
         start = time.perf_counter()
-        for batch in items:
-            core.insert(batch)
+        for payload in payloads:
+            core.insert(decode(payload, TransitionBatch), payload=payload)
         seconds = time.perf_counter() - start
         core.close()
     return len(items) * BATCH / seconds

@@ -107,8 +107,11 @@ class ReplayCore:
                 self.store.inserted, int(limiter.ratio * max(self.store.inserted - limiter.min_size, 0))
             )
 
-    def insert(self, batch: TransitionBatch, timeout: float = 30.0) -> Ack:
+    def insert(self, batch: TransitionBatch, timeout: float = 30.0, payload: bytes | None = None) -> Ack:
         """Store a batch durably, once; its Ack (a duplicate is acknowledged again, storing nothing).
+
+        `payload` is the wire encoding the batch was decoded from, journaled as it is (the batch is
+        encoded when it is not given).
 
         Raises:
             RateLimitTimeout: the learner is too far behind to take more within `timeout` seconds;
@@ -120,7 +123,7 @@ class ReplayCore:
                 return Ack(batch.actor_run_id, batch.seq, 0, True)
             if self.limiter is not None:
                 self.limiter.await_insert(len(batch.transitions), timeout)
-            number = self.journal.append([encode(batch)])
+            number = self.journal.append([encode(batch) if payload is None else payload])
             with self._store_lock:
                 self._apply(number, batch)
                 self._evict()

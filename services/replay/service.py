@@ -71,7 +71,7 @@ class ReplayService:
         # held there is one that cannot deliver the learner's sample queries (zenoh has a thread or
         # two per core), so the limiter would wait for samples that cannot arrive. One worker inserts
         # in arrival order; a full queue drops the batch unacknowledged, and its actor resends it.
-        self._queue: queue.Queue[TransitionBatch | None] = queue.Queue(maxsize=queue_size)
+        self._queue: queue.Queue[tuple[TransitionBatch, bytes] | None] = queue.Queue(maxsize=queue_size)
         self._worker = threading.Thread(target=self._insert_loop, name="replay-inserts", daemon=True)
         self._worker.start()
         self._handles: list[Handle] = [
@@ -92,7 +92,7 @@ class ReplayService:
             log.warning("rejected a message on %s: %s", key, exc)
             return
         try:
-            self._queue.put_nowait(batch)
+            self._queue.put_nowait((batch, payload))  # the payload is journaled as received
         except queue.Full:
             self._reject("overloaded")
             log.info(
@@ -100,12 +100,12 @@ class ReplayService:
             )
 
     def _insert_loop(self) -> None:
-        while (batch := self._queue.get()) is not None:
-            self._insert(batch)
+        while (item := self._queue.get()) is not None:
+            self._insert(*item)
 
-    def _insert(self, batch: TransitionBatch) -> None:
+    def _insert(self, batch: TransitionBatch, payload: bytes) -> None:
         try:
-            ack = self.core.insert(batch, timeout=self.insert_timeout)
+            ack = self.core.insert(batch, timeout=self.insert_timeout, payload=payload)
         except RateLimitTimeout as exc:
             self._reject("rate_limited")
             log.info("left batch %s/%d unacknowledged: %s", batch.actor_run_id, batch.seq, exc)

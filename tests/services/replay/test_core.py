@@ -10,6 +10,7 @@ import pytest
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import Step, run_episode
 from common.rollout.policy import ExpertPolicy
+from common.wire.codec import encode
 from common.wire.convert import batch_from_steps
 from common.wire.messages import TransitionBatch
 from services.replay.core import ReplayCore, SeenBatches
@@ -46,8 +47,10 @@ def test_inserts_are_acked_once_and_duplicates_store_nothing(tmp_path: Path, ste
 def test_a_restart_restores_contents_counters_and_deduplication(tmp_path: Path, steps: list[Step]) -> None:
     core = ReplayCore(tmp_path, capacity=10_000)
     batches = _batches(steps)
-    for b in batches:
-        core.insert(b)
+    payloads = [encode(b) for b in batches]
+    for i, b in enumerate(batches):  # the service passes what it received; other callers need not
+        core.insert(b, payload=payloads[i] if i % 2 else None)
+    assert [payload for _, payload in core.journal.records()] == payloads
     before = core.store.sample(32, np.random.default_rng(0))
     core.close()
     restarted = ReplayCore(tmp_path, capacity=10_000)
