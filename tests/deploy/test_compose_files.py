@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 import yaml
-from prometheus_client import CollectorRegistry
+from prometheus_client import CollectorRegistry, ProcessCollector
 
 from common.cli import build_parser
 from common.wire.metered import BusMetrics
@@ -48,6 +48,7 @@ def _metrics_classes() -> dict[str, type]:
 def exported_names() -> set[str]:
     """The series names the services really export: each metrics class and the bus, in fresh registries."""
     registry = CollectorRegistry()
+    ProcessCollector(registry=registry)  # common.telemetry.metrics.serve adds it to every service's
     BusMetrics(registry)
     for cls in _metrics_classes().values():
         cls(registry=registry)
@@ -80,7 +81,7 @@ def test_every_dashboard_query_names_an_exported_metric() -> None:
     for panel in dashboard["panels"]:
         assert panel["targets"], f"panel {panel['title']!r} has no query"
         for target in panel["targets"]:
-            names = set(re.findall(r"\binet_[a-z0-9_]+\b", target["expr"]))
+            names = set(re.findall(r"\b(?:inet|process)_[a-z0-9_]+\b", target["expr"]))
             unknown = names - exported
             assert not unknown, f"panel {panel['title']!r} queries {sorted(unknown)}, not exported"
             used |= names
@@ -99,6 +100,7 @@ def test_every_dashboard_query_names_an_exported_metric() -> None:
         "inet_actors_alive",
         "inet_bus_sent_bytes_total",
         "inet_bus_received_bytes_total",
+        "process_cpu_seconds_total",
     }
     assert len({p["id"] for p in dashboard["panels"]}) == len(dashboard["panels"])
 
