@@ -216,3 +216,7 @@ def _print_run(actors: int, rates: Rates) -> None:
         f"(total {sum(rates.cores.values()):.2f}); {rates.actor_env_steps_per_cpu_s:.1f} env steps "
         "per actor CPU second"
     )
+
+
+if __name__ == "__main__":
+    main()
