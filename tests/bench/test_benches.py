@@ -5,6 +5,9 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import json
+import runpy
+import sys
+from unittest import mock
 
 import pytest
 
@@ -69,3 +72,11 @@ def test_quick_run_prints_the_contract_figures(name: str, capsys: pytest.Capture
     assert expected(name) <= set(line["figures"])
     assert set(line["figures"]) == set(line["units"])
     assert all(isinstance(v, (int, float)) for v in line["figures"].values())
+
+
+@pytest.mark.parametrize("name", sorted(CONTRACTS))
+def test_each_bench_runs_as_a_module(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    # `python -m bench.NAME` is how users run them; --help parses and exits before any work.
+    with pytest.raises(SystemExit) as exited, mock.patch.object(sys, "argv", [name, "--help"]):
+        runpy.run_module(f"bench.{name}", run_name="__main__")
+    assert exited.value.code == 0 and "--quick" in capsys.readouterr().out
