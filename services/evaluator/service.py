@@ -83,6 +83,10 @@ class EvaluatorService:
         self.last_version: int | None = core.last_version
         """The last version evaluated (also by an earlier run on the same results table)."""
         self._pending: Weights | None = None
+        self._last_learner: str | None = None
+        """The learner run whose version was evaluated last (None: none in this process)."""
+        self._warned: set[str] = set()
+        """Learner runs warned about for versions far below the last one evaluated."""
         self._wake = threading.Condition()
         self._closing = threading.Event()
         self._subscription: Handle = bus.subscribe(topics.weights(run), self._on_weights)
@@ -110,11 +114,29 @@ class EvaluatorService:
         version = weights.policy_version
         with self._wake:
             if self.last_version is not None and version <= self.last_version:
-                log.debug("ignored policy version %d: version %d was evaluated", version, self.last_version)
+                self._ignore(weights)
                 return
             if self._pending is None or version > self._pending.policy_version:
                 self._pending = weights
                 self._wake.notify()
+
+    def _ignore(self, weights: Weights) -> None:
+        """A version at or below the last one evaluated: old news, or a learner that started afresh."""
+        version, learner = weights.policy_version, weights.learner_run_id
+        # A learner resumed on its folder never publishes below what it published: a lower version
+        # from another learner process than the one last evaluated is a new lineage.
+        behind = self.last_version is not None and version < self.last_version
+        if not behind or learner == self._last_learner or learner in self._warned:
+            log.debug("ignored policy version %d: version %d was evaluated", version, self.last_version)
+            return
+        self._warned.add(learner)  # once per learner process: it publishes many such versions
+        log.warning(
+            "ignoring policy version %d of %s and what follows until it passes version %d, the last one "
+            "evaluated here: did a learner start afresh? Give the evaluator a new --dir for a new run",
+            version,
+            learner,
+            self.last_version,
+        )
 
     def _due(self) -> bool:
         pending, last = self._pending, self.last_version
@@ -153,6 +175,7 @@ class EvaluatorService:
         seconds = time.monotonic() - started
         with self._wake:
             self.last_version = version
+            self._last_learner = weights.learner_run_id
             self.last_report = report
             self.evaluations += 1
         self.metrics.evaluated(report, seconds)

@@ -106,6 +106,28 @@ def test_every_v_versions_the_newest_is_evaluated(weights_of: Callable[[int], We
     learner.bus.close()
 
 
+def test_a_learner_started_afresh_is_warned_about_once_and_stale_versions_are_quiet(
+    weights_of: Callable[[int], Weights], caplog: pytest.LogCaptureFixture
+) -> None:
+    network = InProcessNetwork()
+    learner = Learner(network)
+    core = GatedCore()
+    core.release(3)
+    service = EvaluatorService(InProcessBus(network), RUN, core, weights_timeout=0.1)
+    learner.publish(encode(_small(weights_of(5))))
+    assert _wait(lambda: service.last_version == 5)
+    with caplog.at_level("WARNING", logger="services.evaluator.service"):
+        learner.publish(encode(_small(weights_of(4))))  # a late copy from the same learner: old news
+        afresh = [replace(_small(weights_of(v)), learner_run_id="learner-new") for v in (0, 1, 6)]
+        learner.publish(*(encode(w) for w in afresh))
+        assert _wait(lambda: core.started == [5, 6])  # it is evaluated again once it passes 5
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and "policy version 0 of learner-new" in warnings[0], warnings
+    assert "start afresh" in warnings[0]
+    service.close()
+    learner.bus.close()
+
+
 def test_a_late_joiner_asks_for_the_latest_and_a_restart_continues_after_its_last_row(
     weights_of: Callable[[int], Weights],
 ) -> None:
