@@ -38,6 +38,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="one coin per action (the paper) or per episode of each env",
     )
     p.add_argument("--batch-size", type=at_least(1, 4096), default=64, help="transitions per message")
+    p.add_argument(
+        "--max-pending",
+        type=at_least(1, 4096),
+        default=8,  # services.actor.outbox.MAX_PENDING; the parser stays free of service imports
+        help="unacknowledged batches before the actor waits (default 8: keeps the data fresh when the "
+        "replay paces inserts to the learner)",
+    )
     p.add_argument("--name", default="actor", help="this actor's name (its run id adds a random suffix)")
     p.add_argument("--seed", type=at_least(0), default=None, help="episode seed (default: a random one)")
     p.add_argument("--device", default="cpu", help="where the policy runs (cpu or cuda)")
@@ -74,6 +81,7 @@ def _actor(args: argparse.Namespace) -> int:
         alpha=alpha,
         unit=args.mixture,
         batch_size=args.batch_size,
+        max_pending=args.max_pending,
         name=args.name,
         seed=secrets.randbelow(2**31) if args.seed is None else args.seed,
         device=args.device,

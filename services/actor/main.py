@@ -17,7 +17,7 @@ from common.wire.metered import MeteredBus
 from common.wire.zenoh_bus import ZenohBus
 from services.actor.core import ActorCore
 from services.actor.metrics import ActorMetrics
-from services.actor.outbox import Outbox
+from services.actor.outbox import MAX_PENDING, Outbox
 from services.actor.service import ActorService
 from services.signals import stop_on_signals
 
@@ -48,6 +48,7 @@ def run(
     alpha: float,
     unit: str,
     batch_size: int,
+    max_pending: int = MAX_PENDING,
     name: str,
     seed: int,
     device: str = "cpu",
@@ -62,7 +63,8 @@ def run(
     pool = EnvPool(
         [BreakAndMakeEnv(dataset=config.dataset, split="train", **config.env) for _ in range(envs)], seed=seed
     )
-    core = ActorCore(pool, Outbox(actor_run_id), alpha=alpha, unit=unit, batch_size=batch_size, device=device)
+    outbox = Outbox(actor_run_id, max_pending=max_pending)
+    core = ActorCore(pool, outbox, alpha=alpha, unit=unit, batch_size=batch_size, device=device)
     metrics = ActorMetrics()
     serve(metrics.registry, metrics_port, metrics_addr)
     bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)

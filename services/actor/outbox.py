@@ -18,6 +18,13 @@ class _Pending:
     sends: int
 
 
+MAX_PENDING = 8
+"""Unacknowledged batches before the actor waits. An ack takes milliseconds, so 8 keeps a free-running
+actor busy; a bound this small matters when the replay holds inserts back for the learner (its
+samples-per-insert limiter): every batch waiting here is data from an ever older policy, and 64 batches
+of 64 at the CPU demo's 4 inserts/s were a quarter of an hour behind."""
+
+
 class Outbox:
     """Batches numbered (actor_run_id, seq) from 0, each kept until its Ack and resent when it is due.
 
@@ -34,7 +41,11 @@ class Outbox:
     """
 
     def __init__(
-        self, actor_run_id: str, resend_after: float = 2.0, max_backoff: float = 30.0, max_pending: int = 64
+        self,
+        actor_run_id: str,
+        resend_after: float = 2.0,
+        max_backoff: float = 30.0,
+        max_pending: int = MAX_PENDING,
     ) -> None:
         if resend_after <= 0 or max_backoff < resend_after or max_pending < 1:
             raise ValueError("need resend_after > 0, max_backoff >= resend_after and max_pending >= 1")

@@ -141,7 +141,8 @@ class ActorService:
         elif now - self._last_wait_log >= 10.0:
             self._last_wait_log = now
             log.warning(
-                "waiting %.0f s for the replay to acknowledge %d batches (is it running?)",
+                "waiting %.0f s for the replay to acknowledge %d batches (is it running? Or is it "
+                "holding inserts back until the learner has sampled enough, its samples-per-insert?)",
                 now - self._blocked_since,
                 len(self.core.outbox),
             )
