@@ -86,7 +86,7 @@ class EvaluatorService:
         self._last_learner: str | None = None
         """The learner run whose version was evaluated last (None: none in this process)."""
         self._warned: set[str] = set()
-        """Learner runs warned about for versions far below the last one evaluated."""
+        """Learner runs already warned about (their versions are below the last one evaluated)."""
         self._wake = threading.Condition()
         self._closing = threading.Event()
         self._subscription: Handle = bus.subscribe(topics.weights(run), self._on_weights)
