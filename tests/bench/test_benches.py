@@ -75,8 +75,12 @@ def test_quick_run_prints_the_contract_figures(name: str, capsys: pytest.Capture
 
 
 @pytest.mark.parametrize("name", sorted(CONTRACTS))
-def test_each_bench_runs_as_a_module(name: str, capsys: pytest.CaptureFixture[str]) -> None:
-    # `python -m bench.NAME` is how users run them; --help parses and exits before any work.
+def test_each_bench_runs_as_a_module(
+    name: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # `python -m bench.NAME` is how users run them; --help parses and exits before any work. A module
+    # imported already (by the quick runs) would be run over its old self, which runpy warns about.
+    monkeypatch.delitem(sys.modules, f"bench.{name}", raising=False)
     with pytest.raises(SystemExit) as exited, mock.patch.object(sys, "argv", [name, "--help"]):
         runpy.run_module(f"bench.{name}", run_name="__main__")
     assert exited.value.code == 0 and "--quick" in capsys.readouterr().out
