@@ -10,6 +10,7 @@ import fcl
 import numpy as np
 import trimesh
 
+from common.bricks.hull import convex_hull
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS
 
 STUD_PITCH = 20.0
@@ -100,8 +101,7 @@ class ConvexElement:
         if self.is_axis_box() and np.count_nonzero(np.abs(direction) > 1e-9) == 1:
             lo, hi = moved.min(axis=0), moved.max(axis=0)
             return ConvexElement(_box_corners(lo, hi))
-        hull = trimesh.convex.convex_hull(moved)
-        return ConvexElement(np.asarray(hull.vertices, dtype=np.float64))
+        return ConvexElement(convex_hull(moved)[0])
 
     def fcl_geometry(self) -> fcl.CollisionGeometry:
         """A new python-fcl geometry, centred on the local origin (see fcl_offset).
@@ -112,14 +112,14 @@ class ConvexElement:
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         if self.is_axis_box():
             return fcl.Box(*(hi - lo))
-        vertices, count, faces = self._hull
-        return fcl.Convex(vertices, count, faces)
+        return fcl.Convex(*self.fcl_hull)
 
     @functools.cached_property
-    def _hull(self) -> tuple[np.ndarray, int, np.ndarray]:
-        hull = trimesh.convex.convex_hull(self.vertices)
-        faces = np.hstack([np.full((len(hull.faces), 1), 3), hull.faces]).ravel().astype(np.int32)
-        return np.asarray(hull.vertices) - self.fcl_offset, len(hull.faces), faces
+    def fcl_hull(self) -> tuple[np.ndarray, int, np.ndarray]:
+        """fcl.Convex's arguments: hull vertices about fcl_offset, triangle count, fcl's face list."""
+        vertices, triangles = convex_hull(self.vertices)
+        faces = np.hstack([np.full((len(triangles), 1), 3), triangles]).ravel().astype(np.int32)
+        return vertices - self.fcl_offset, len(triangles), faces
 
     @property
     def fcl_offset(self) -> np.ndarray:

@@ -6,7 +6,6 @@ import functools
 
 import fcl
 import numpy as np
-import trimesh
 
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS, rotation_index
 from common.bricks.shape import CLEARANCE, BrickShape, ConvexElement
@@ -74,7 +73,7 @@ class _Turned:
             x, y, z = (2.0 * half).tolist()
             self.box = (x, y, z)
         else:
-            vertices, count, faces = _hull(element)
+            vertices, count, faces = element.fcl_hull
             self.convex = (vertices @ rotation.T, count, faces)
 
     def geometry(self) -> fcl.CollisionGeometry:
@@ -108,14 +107,6 @@ class _TurnedGroup:
     def geometry(self) -> fcl.CollisionGeometry:
         """A new fcl geometry: the element itself, or the layer's bounding box."""
         return self.pieces[0].geometry() if self.proxy is None else fcl.Box(*self.proxy)
-
-
-@functools.lru_cache(maxsize=65536)
-def _hull(element: ConvexElement) -> tuple[np.ndarray, int, np.ndarray]:
-    """Convex hull vertices (centred on the element's box centre), face count, fcl face list."""
-    hull = trimesh.convex.convex_hull(element.vertices)
-    faces = np.hstack([np.full((len(hull.faces), 1), 3), hull.faces]).ravel().astype(np.int32)
-    return np.asarray(hull.vertices, dtype=np.float64) - element.fcl_offset, len(hull.faces), faces
 
 
 @functools.lru_cache(maxsize=262144)
