@@ -8,6 +8,9 @@ from the RC sampler. One process, one thread; every figure is a median over repe
   the queries mix hits and misses.
 - motion check: `CollisionWorld.slide_hit(shape, pose, snap, ignore=id)` for random (instance, snap)
   pairs at their current poses (LTRON's slide-out rule used by remove, pick-and-place, rotate, ...).
+- swept hull: `common.bricks.hull.convex_hull` of a catalog element and its copy moved along a random
+  diagonal (what a slide off a non-box element builds), against `trimesh.convex.convex_hull` of the
+  same points, per hull.
 - connect update: `ConnectionIndex.move` of one instance after one edit (a lattice step of a stud or
   a plate, a lift, or a quarter turn; then the move back), per call; `Scene.move` (bounds, collision
   world and connections together) likewise.
@@ -23,8 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from bench.common import median_rate, parse_args, pin_cores, report
+from bench.common import median_rate, parse_args, pin_cores, report, time_repeats
 from bench.scenes import rc8_scenes, vehicle_scene
+from common.bricks.catalog import all_shapes
+from common.bricks.hull import convex_hull
 from common.bricks.rotations import rot_y
 from common.bricks.shape import BrickShape
 from common.scene.scene import Scene
@@ -150,6 +155,25 @@ def update_times(scene: Scene, edits: int, rng: np.random.Generator) -> tuple[li
     return connect, move
 
 
+def hull_ms(repeats: int, rng: np.random.Generator) -> tuple[float, float]:
+    """Median ms per swept hull over every catalog element: (convex_hull, trimesh's)."""
+    import trimesh
+
+    point_sets = []
+    for element in (e for shape in all_shapes() for e in shape.collision):
+        direction = rng.normal(size=3)
+        point_sets.append(np.concatenate([element.vertices, element.vertices + direction * 10.0]))
+
+    def per_hull(hull: Callable[[np.ndarray], object]) -> float:
+        def once(_: int) -> None:
+            for points in point_sets:
+                hull(points)
+
+        return statistics.median(time_repeats(once, repeats)) * 1e3 / len(point_sets)
+
+    return per_hull(convex_hull), per_hull(trimesh.convex.convex_hull)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
     args = parse_args(__doc__ or "", argv)
@@ -174,6 +198,8 @@ def main(argv: Sequence[str] | None = None) -> None:
             f"(blocked {rates.motion_blocked_fraction:.0%}; free alone {rates.motion_free_only:,.0f}/s)"
         )
     v_static, v_motion = v.static, v.motion
+    ours_ms, trimesh_ms = hull_ms(repeats, rng)
+    print(f"  swept hull: {ours_ms:.3f} ms (trimesh.convex.convex_hull: {trimesh_ms:.3f} ms)")
 
     work = vehicle.copy()
     before = work.edges()
@@ -206,6 +232,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         "rc8_static_checks_per_s": round(r.static, 1),
         "rc8_motion_checks_per_s": round(r.motion, 1),
         "scene_move_ms": round(move_ms, 5),
+        "swept_hull_ms": round(ours_ms, 4),
+        "trimesh_swept_hull_ms": round(trimesh_ms, 4),
     }
     units = {
         "static_checks_per_s": "checks/s",
@@ -214,6 +242,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         "rc8_static_checks_per_s": "checks/s",
         "rc8_motion_checks_per_s": "checks/s",
         "scene_move_ms": "ms",
+        "swept_hull_ms": "ms per hull",
+        "trimesh_swept_hull_ms": "ms per hull",
     }
     report("collision", figures, units)
 

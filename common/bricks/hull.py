@@ -10,8 +10,8 @@ def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The hull's vertices (k, 3) and triangles (m, 3) indexing them, wound outward (counter-clockwise).
 
     The same vertices as trimesh.convex.convex_hull (same qhull options, "QbB Pp Qt"), without building
-    a mesh: collision sweeps ask for thousands of hulls of 16 or so points, and trimesh took 1.65 ms a
-    hull where this takes 0.35 ms (checked on every catalog element swept four random ways).
+    a mesh: collision sweeps ask for thousands of hulls of 16 or so points, and trimesh spends about
+    five times as long on each (`bench.collision`: `swept_hull_ms` against `trimesh_swept_hull_ms`).
 
     Raises:
         scipy.spatial.QhullError: the points span no volume (fewer than 4, or all on a plane).
