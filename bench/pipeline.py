@@ -79,7 +79,8 @@ def _rates(launcher: Launcher, warmup: float, window: float, windows: int) -> Ra
         samples.append((n1 - n0) / (now[0] - last[0]))
         last = now
     seconds = last[0] - first[0]
-    used = {name: (after - cpu(first[1])[name]) for name, after in cpu(last[1]).items()}
+    start_cpu = cpu(first[1])
+    used = {name: after - start_cpu[name] for name, after in cpu(last[1]).items()}
     actor_cpu = sum(value for name, value in used.items() if name.startswith("actor"))
     inserted = steps_and_samples(last[1])[0] - steps_and_samples(first[1])[0]
     return Rates(

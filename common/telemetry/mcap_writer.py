@@ -40,14 +40,18 @@ def action_name(action: Mapping[str, Any]) -> str:
         return f"mode={value!r}"
 
 
+def _temporary(path: Path, pid: int | str) -> Path:
+    """Where process `pid` writes `path` until close(): `.<name>.<pid>.tmp` beside it (or a glob)."""
+    return path.with_name(f".{path.name}.{pid}.tmp")
+
+
 def remove_abandoned(folder: str | Path) -> list[Path]:
     """Delete the temporary files that writers killed before close() left in `folder`; their paths.
 
-    A temporary file is `.<name>.mcap.<pid>.tmp`; one whose process is still alive is being written
-    and stays.
+    One whose process is still alive is being written and stays.
     """
     removed = []
-    for path in sorted(Path(folder).glob(".*.mcap.*.tmp")):
+    for path in sorted(Path(folder).glob(_temporary(Path("*.mcap"), "*").name)):
         pid = path.name.rsplit(".", 2)[-2]
         if pid.isdigit() and not _alive(int(pid)):
             path.unlink(missing_ok=True)
@@ -60,8 +64,8 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:  # another user's process
-        return True
+    except PermissionError:  # another user's process: alive
+        pass
     return True
 
 
@@ -92,7 +96,7 @@ class EpisodeLogWriter:
         self._clock = 0
         self._sequence = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self._tmp = _temporary(self.path, os.getpid())
         self._file: IO[bytes] | None = open(self._tmp, "wb")  # noqa: SIM115 (closed by close/abort)
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="instructionet")

@@ -114,20 +114,19 @@ class EvaluatorService:
         version = weights.policy_version
         with self._wake:
             if self.last_version is not None and version <= self.last_version:
-                self._ignore(weights)
+                self._ignore(weights, self.last_version)
                 return
             if self._pending is None or version > self._pending.policy_version:
                 self._pending = weights
                 self._wake.notify()
 
-    def _ignore(self, weights: Weights) -> None:
-        """A version at or below the last one evaluated: old news, or a learner that started afresh."""
+    def _ignore(self, weights: Weights, last: int) -> None:
+        """A version at or below `last`, the last one evaluated: old news, or a learner started afresh."""
         version, learner = weights.policy_version, weights.learner_run_id
         # A learner resumed on its folder never publishes below what it published: a lower version
         # from another learner process than the one last evaluated is a new lineage.
-        behind = self.last_version is not None and version < self.last_version
-        if not behind or learner == self._last_learner or learner in self._warned:
-            log.debug("ignored policy version %d: version %d was evaluated", version, self.last_version)
+        if version == last or learner == self._last_learner or learner in self._warned:
+            log.debug("ignored policy version %d: version %d was evaluated", version, last)
             return
         self._warned.add(learner)  # once per learner process: it publishes many such versions
         log.warning(
@@ -135,7 +134,7 @@ class EvaluatorService:
             "evaluated here: did a learner start afresh? Give the evaluator a new --dir for a new run",
             version,
             learner,
-            self.last_version,
+            last,
         )
 
     def _due(self) -> bool:
