@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -24,6 +25,12 @@ def steps() -> list[Step]:
     found = [s for i in range(3) for s in run_episode(env, ExpertPolicy(), seed=i, index=i, episode_id=i)]
     env.close()
     return found
+
+
+def _reordered(payload: bytes) -> bytes:
+    """The same message, its envelope's keys packed in reverse order."""
+    envelope = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    return msgpack.packb(dict(reversed(envelope.items())))
 
 
 def _batches(steps: list[Step], actor: str = "actor-a", size: int = 8) -> list[TransitionBatch]:
@@ -47,10 +54,14 @@ def test_inserts_are_acked_once_and_duplicates_store_nothing(tmp_path: Path, ste
 def test_a_restart_restores_contents_counters_and_deduplication(tmp_path: Path, steps: list[Step]) -> None:
     core = ReplayCore(tmp_path, capacity=10_000)
     batches = _batches(steps)
-    payloads = [encode(b) for b in batches]
+    # What a sender may put on the wire: the same message with its envelope's keys in another order,
+    # other bytes than encode() makes, so only a journal of the payload as received holds these.
+    received = [_reordered(encode(b)) for b in batches]
     for i, b in enumerate(batches):  # the service passes what it received; other callers need not
-        core.insert(b, payload=payloads[i] if i % 2 else None)
-    assert [payload for _, payload in core.journal.records()] == payloads
+        core.insert(b, payload=received[i] if i % 2 else None)
+    journaled = [payload for _, payload in core.journal.records()]
+    assert journaled == [received[i] if i % 2 else encode(b) for i, b in enumerate(batches)]
+    assert received[1] != encode(batches[1])
     before = core.store.sample(32, np.random.default_rng(0))
     core.close()
     restarted = ReplayCore(tmp_path, capacity=10_000)
