@@ -39,8 +39,8 @@ import numpy as np
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS, inverse_rigid, rotation_index
 from common.env.cursor import click_button
 from common.env.spaces import Mode, Phase
-from common.expert.base import Option, equivalent_snaps, orientation_ok
-from common.expert.placement import Placement
+from common.expert.labels import LabelBuilder, Option, SnapMaps, equivalent_snaps, orientation_ok
+from common.expert.placement import PlacementPlanner
 from common.expert.state import ExpertLabel, ExpertState
 from common.expert.visibility import SnapCloud, place_visibility
 from common.metrics.matching import match_assemblies, poses_match
@@ -64,8 +64,19 @@ class Expert:
         return _Labeller(state, rng).run()
 
 
-class _Labeller(Placement):
-    """One labelling pass: the phases of Algorithm 1 over one state (caches live in the bases)."""
+class _Labeller:
+    """One labelling pass: the phases of Algorithm 1 over one state.
+
+    The caches of the state live in its parts: the indexed snap maps, the label builder (which draws
+    among equal options with rng) and the placement planner (snap cloud, slide checks).
+    """
+
+    def __init__(self, state: ExpertState, rng: np.random.Generator) -> None:
+        self.s = state
+        self.scene = state.scene
+        self.maps = SnapMaps(state)
+        self.labels = LabelBuilder(self.maps, rng)
+        self.placement = PlacementPlanner(state, self.maps, self.labels)
 
     # -- the procedure ---------------------------------------------------------------------------
 
@@ -77,19 +88,19 @@ class _Labeller(Placement):
 
     def break_phase(self, current: Assembly) -> ExpertLabel:
         if not self.s.stack:
-            return self.terminate("break phase with an empty instruction stack")
+            return self.labels.terminate("break phase with an empty instruction stack")
         reference = self.s.stack[-1]
         stats = match_statistics(current, reference)
         bad = _beyond_recovery(stats, current, reference)
         if bad:
-            return self.terminate(bad)
+            return self.labels.terminate(bad)
         removed = len(reference) - len(current)
         if removed > 1 or removed < 0:
-            return self.terminate(f"{removed} bricks changed since the last instruction")
+            return self.labels.terminate(f"{removed} bricks changed since the last instruction")
         if len(current) == 0:
-            return self.simple(Mode.PHASE, "everything is taken apart")
+            return self.labels.simple(Mode.PHASE, "everything is taken apart")
         if removed == 1:
-            return self.simple(Mode.PUSH, "record the brick just removed")
+            return self.labels.simple(Mode.PUSH, "record the brick just removed")
         # Wrong bricks (a learner's insertions or moves) go first; then top-down, the oldest brick last.
         wrong = set(stats.false_positives) | set(stats.connected) | set(stats.disconnected)
         return self.remove(sorted(wrong) if wrong else None, "take the next brick off")
@@ -99,11 +110,11 @@ class _Labeller(Placement):
         stats = match_statistics(current, goal)
         if stats.perfect:
             if self.s.stack:
-                return self.simple(Mode.POP, "the scene matches the top instruction")
-            return self.simple(Mode.DONE, "the scene matches the target")
+                return self.labels.simple(Mode.POP, "the scene matches the top instruction")
+            return self.labels.simple(Mode.DONE, "the scene matches the target")
         bad = _beyond_recovery(stats, current, goal)
         if bad:
-            return self.terminate(bad)
+            return self.labels.terminate(bad)
         if stats.false_positives:
             return self.remove(sorted(stats.false_positives), "remove an extra brick")
         if stats.false_negatives:
@@ -156,11 +167,11 @@ class _Labeller(Placement):
                     bricks = [b for b in levels[y] if not keep_connected or not self._splits(b)]
                     options = [o for brick in bricks for o in self._removal_options(brick)]
                     if options:
-                        return self.cursor(options, reason)
+                        return self.labels.cursor(options, reason)
             options = [o for brick in last for o in self._removal_options(brick)]
             if options:
-                return self.cursor(options, reason)
-        return self.terminate("no removable brick has a visible free connection point")
+                return self.labels.cursor(options, reason)
+        return self.labels.terminate("no removable brick has a visible free connection point")
 
     def _rebuild_hidden(self) -> set[int]:
         """Bricks none of whose place snaps would show when rebuilding them, were they removed now."""
@@ -210,15 +221,15 @@ class _Labeller(Placement):
                 # The sweep depends only on the release direction, so one check covers each direction.
                 hit = self.scene.collision.slide_hit(shape, inst.pose, snap.index, ignore=brick)
                 free_by_direction[key] = hit is None
-            if free_by_direction[key] and self.maps[int(snap.polarity)].visible(brick, snap.index):
+            if free_by_direction[key] and self.maps.visible(brick, snap.index):
                 options.append(Option(Mode.DISASSEMBLE, click_button(snap.polarity), (brick, snap.index)))
         return options
 
     def insert(self, goal: Assembly, goal_id: int) -> ExpertLabel:
         code = int(goal.color[goal_id])
         if code not in self.s.colors:
-            return self.terminate(f"colour {code} is not in the insert palette")
-        return self.simple(
+            return self.labels.terminate(f"colour {code} is not in the insert palette")
+        return self.labels.simple(
             Mode.INSERT,
             "add the missing brick",
             shape=int(goal.shape[goal_id]),
@@ -245,7 +256,7 @@ class _Labeller(Placement):
         indices.discard(0)
         options, on_lattice = [], []
         for snap in inst.shape.snaps:
-            if not self._visible(brick, snap.index):
+            if not self.maps.visible(brick, snap.index):
                 continue
             for index in sorted(indices):
                 result = edits.rotate(
@@ -257,18 +268,20 @@ class _Labeller(Placement):
                     continue  # about a correctly mated snap the rotation must land exactly in place
                 option = Option(Mode.ROTATE, click_button(snap.polarity), (brick, snap.index), param=index)
                 options.append(option)
-                if self._lattice_moves(result.pose, desired) is not None:
+                if self.placement.lattice_moves(result.pose, desired) is not None:
                     on_lattice.append(option)
         if on_lattice:
-            return self.cursor(on_lattice, "turn the brick to its target orientation")
-        if self._lattice_moves(inst.pose, desired) is not None:
+            return self.labels.cursor(on_lattice, "turn the brick to its target orientation")
+        if self.placement.lattice_moves(inst.pose, desired) is not None:
             if self.scene.connections.edges_of(brick):
-                lift = self._lift_options(brick)
+                lift = self.placement.lift_options(brick)
                 if lift:
-                    return self.cursor(lift, "lift the brick off to turn it on the lattice of its target")
+                    return self.labels.cursor(
+                        lift, "lift the brick off to turn it on the lattice of its target"
+                    )
         if not options:
-            return self.terminate(f"brick {brick} cannot be rotated into its target orientation")
-        return self.cursor(options, "turn the brick to its target orientation")
+            return self.labels.terminate(f"brick {brick} cannot be rotated into its target orientation")
+        return self.labels.cursor(options, "turn the brick to its target orientation")
 
     def _missing_edges(
         self, brick: int, goal_id: int, goal: Assembly, stats: MatchStatistics
@@ -310,12 +323,12 @@ class _Labeller(Placement):
         options = []
         stuck = False
         for snap, place in edges:
-            if not self._visible(*place):
+            if not self.maps.visible(*place):
                 continue
             for pick in equivalent_snaps(inst.shape, snap):
-                if not self._visible(brick, pick):
+                if not self.maps.visible(brick, pick):
                     continue
-                if not self._slides_free(brick, inst.pose, pick):
+                if not self.placement.slides_free(brick, inst.pose, pick):
                     stuck = True  # it could be attached, were it not wedged where it floats
                     continue
                 result = edits.pick_and_place(self.scene, (brick, pick), place, commit=False)
@@ -327,25 +340,25 @@ class _Labeller(Placement):
                     polarity = int(inst.shape.snaps[pick].polarity)
                     options.append(Option(Mode.ASSEMBLE, click_button(polarity), (brick, pick), place))
         if options:
-            return self.cursor(options, "attach the brick along a missing connection")
+            return self.labels.cursor(options, "attach the brick along a missing connection")
         if stuck and not self.scene.connections.edges_of(brick):
-            lift = self._lift_options(brick)
+            lift = self.placement.lift_options(brick)
             if lift:
-                return self.cursor(lift, "lift the brick clear of the bricks in its way")
-        hidden = [place for _, place in edges if not self._visible(*place)]
-        cloud = self._cloud()
+                return self.labels.cursor(lift, "lift the brick clear of the bricks in its way")
+        hidden = [place for _, place in edges if not self.maps.visible(*place)]
+        cloud = self.placement.cloud()
         if hidden and (cloud is None or any(cloud.visible(hidden, brick))):
             # The brick itself hides a place snap: moving it toward its target uncovers it.
-            return self.translate(brick, desired)
-        if self._lattice_moves(inst.pose, desired) is not None:
-            planned = self._planned_translation(brick, desired)
+            return self.placement.translate(brick, desired)
+        if self.placement.lattice_moves(inst.pose, desired) is not None:
+            planned = self.placement.planned_translation(brick, desired)
             if planned is not None:
                 return planned
         else:
-            proxy = self._proxy(brick, desired, stats, {place for _, place in edges})
+            proxy = self.placement.proxy(brick, desired, stats, {place for _, place in edges})
             if proxy is not None:
                 return proxy
-        return self.translate(brick, desired)
+        return self.placement.translate(brick, desired)
 
     # -- planning moves off the connections the target has -----------------------------------------
 

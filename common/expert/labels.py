@@ -12,7 +12,6 @@ from common.env.cursor import SnapPixels
 from common.env.spaces import Mode, blank_action
 from common.expert.state import ExpertLabel, ExpertState
 from common.metrics.matching import poses_match
-from common.scene.scene import Scene
 
 BACKGROUND = (0, 0)
 """Release target of an assemble that lifts the brick off (a release on the background)."""
@@ -30,9 +29,10 @@ class Option:
 
 
 class SnapMaps:
-    """Lazily indexed snap maps, by polarity (+1 studs, -1 anti-studs)."""
+    """One state's snap maps, lazily indexed by polarity (+1 studs, -1 anti-studs)."""
 
     def __init__(self, state: ExpertState) -> None:
+        self._scene = state.scene
         self._raw = {1: state.pos_snaps, -1: state.neg_snaps}
         self._index: dict[int, SnapPixels] = {}
 
@@ -47,6 +47,11 @@ class SnapMaps:
         h, w = self._raw[1].shape[:2]
         return h, w
 
+    def visible(self, instance: int, snap: int) -> bool:
+        """Whether the map of the snap's polarity draws any pixel of it."""
+        polarity = int(self._scene[instance].shape.snaps[snap].polarity)
+        return self[polarity].visible(instance, snap)
+
     def background(self, polarity: int) -> np.ndarray:
         """(H, W) bool: the pixels where the map of this polarity shows no snap."""
         mask: np.ndarray = self._raw[polarity][..., 0] == 0
@@ -54,13 +59,11 @@ class SnapMaps:
 
 
 class LabelBuilder:
-    """Holds one state's caches and turns options into labels (terminate, simple, cursor)."""
+    """Turns options into labels (terminate, simple, cursor), drawing among equal options with rng."""
 
-    def __init__(self, state: ExpertState, rng: np.random.Generator) -> None:
-        self.s = state
+    def __init__(self, maps: SnapMaps, rng: np.random.Generator) -> None:
+        self.maps = maps
         self.rng = rng
-        self.maps = SnapMaps(state)
-        self.scene: Scene = state.scene
 
     def _empty_mask(self) -> np.ndarray:
         return np.zeros(self.maps.shape, dtype=bool)
@@ -102,10 +105,6 @@ class LabelBuilder:
         elif primary.mode == Mode.TRANSLATE:
             action["translation"] = primary.param
         return ExpertLabel(True, primary.mode.name.lower(), action, click_mask, release_mask, reason)
-
-    def _visible(self, instance: int, snap: int) -> bool:
-        polarity = int(self.scene[instance].shape.snaps[snap].polarity)
-        return self.maps[polarity].visible(instance, snap)
 
 
 def equivalent_snaps(shape: BrickShape, snap: int) -> list[int]:
