@@ -9,7 +9,7 @@ import numpy as np
 
 from common.bricks.catalog import catalog, shape_by_id
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS
-from common.env import spaces as S
+from common.env import spaces
 from common.env.config import EnvConfig
 from common.env.instructions import InstructionStack
 from common.env.scenes import open_scenes
@@ -92,8 +92,8 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         """Palette: the insert action's `color` index selects an LDraw code from this tuple."""
         size = self.config.image_size
         self.max_class_id = catalog().max_class_id
-        self.action_space = S.action_space(size, size, self.max_class_id, len(self.colors))
-        self.observation_space = S.observation_space(
+        self.action_space = spaces.action_space(size, size, self.max_class_id, len(self.colors))
+        self.observation_space = spaces.observation_space(
             size,
             size,
             snap_maps=self.config.snap_maps,
@@ -113,7 +113,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         )
         self.scene = Scene()
         self.stack = InstructionStack()
-        self.phase = S.Phase.BREAK
+        self.phase = spaces.Phase.BREAK
         self.recolor: tuple[int, int] | None = None
         self.initial_assembly = Assembly.empty()
         self.target_assembly = Assembly.empty()
@@ -145,7 +145,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         if self.config.selective_modification:
             self.recolor = self._draw_recolor()
             self.target_assembly = _recolored(self.initial_assembly, *(self.colors[i] for i in self.recolor))
-        self.phase = S.Phase.BREAK
+        self.phase = spaces.Phase.BREAK
         self._base_camera = Camera.for_scene(self.scene, self.config.image_size, self.config.image_size)
         self.camera = self._jiggle()
         self._steps = self._since_instruction = self._unchanged = 0
@@ -154,7 +154,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         self._frame = self.renderer.render(self.scene, self.camera)
         self.stack.clear()
         self.stack.push(self._frame.image, self.initial_assembly)
-        info = {"scene_index": index, "ok": True, "code": S.Code.RESET, "reason": "", "mode": None}
+        info = {"scene_index": index, "ok": True, "code": spaces.Code.RESET, "reason": "", "mode": None}
         return self._observation(), info
 
     def step(self, action: dict[str, Any]) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
@@ -168,16 +168,16 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         if self._ended:
             raise EnvUsageError("the episode has ended (terminated or truncated): call reset() first")
         version = self.scene.version
-        mode: S.Mode | None = None
+        mode: spaces.Mode | None = None
         try:
-            mode = S.action_mode(action)
+            mode = spaces.action_mode(action)
             result = self._apply(mode, action)
-        except S.BadAction as exc:
-            result = edits.EditResult(False, S.Code.BAD_ACTION, str(exc))
+        except spaces.BadAction as exc:
+            result = edits.EditResult(False, spaces.Code.BAD_ACTION, str(exc))
         mode_name = mode.name.lower() if mode is not None else None
         self._steps += 1
-        terminated = result.ok and mode == S.Mode.DONE
-        if result.ok and mode in (S.Mode.PUSH, S.Mode.POP):
+        terminated = result.ok and mode == spaces.Mode.DONE
+        if result.ok and mode in (spaces.Mode.PUSH, spaces.Mode.POP):
             self._since_instruction = 0
         else:
             self._since_instruction += 1
@@ -189,7 +189,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         truncated = not terminated and self._truncated()
         info: dict[str, Any] = {
             "ok": result.ok,
-            "code": S.Code(result.code),
+            "code": spaces.Code(result.code),
             "reason": result.reason,
             "mode": mode_name,
             "phase": int(self.phase),
@@ -210,7 +210,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
             stack=tuple(self.stack.assemblies()),
             target=self.target_assembly,
             initial=self.initial_assembly,
-            phase=S.Phase(self.phase),
+            phase=spaces.Phase(self.phase),
             pos_snaps=frame.pos_snaps,
             neg_snaps=frame.neg_snaps,
             camera=self.camera,
@@ -227,7 +227,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         An episode that never reached the make phase built nothing, however intact the model it was
         shown still is, so DONE in the break phase scores as an empty rebuild.
         """
-        return self.scene.assembly() if self.phase == S.Phase.MAKE else Assembly.empty()
+        return self.scene.assembly() if self.phase == spaces.Phase.MAKE else Assembly.empty()
 
     def scores(self) -> Scores:
         """F1b, F1e, F1a and AED of `prediction` against the target: the one place episodes are scored."""
@@ -246,64 +246,68 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
 
     # -- primitives ----------------------------------------------------------------------------
 
-    def _apply(self, mode: S.Mode, action: dict[str, Any]) -> edits.EditResult:
-        """Run one well-formed primitive; raises S.BadAction for a malformed field."""
-        if mode == S.Mode.INSERT:
-            return self._insert(S.integer("shape", action["shape"]), S.integer("color", action["color"]))
-        if mode == S.Mode.PUSH:
+    def _apply(self, mode: spaces.Mode, action: dict[str, Any]) -> edits.EditResult:
+        """Run one well-formed primitive; raises spaces.BadAction for a malformed field."""
+        if mode == spaces.Mode.INSERT:
+            return self._insert(
+                spaces.integer("shape", action["shape"]), spaces.integer("color", action["color"])
+            )
+        if mode == spaces.Mode.PUSH:
             self.stack.push(self._current_frame().image, self.scene.assembly())
             return edits.EditResult(True)
-        if mode == S.Mode.POP:
+        if mode == spaces.Mode.POP:
             if self.stack.pop():
                 return edits.EditResult(True)
-            return edits.EditResult(False, S.Code.EMPTY_STACK, "the instruction stack is empty")
-        if mode == S.Mode.PHASE:
-            if self.phase == S.Phase.MAKE:
+            return edits.EditResult(False, spaces.Code.EMPTY_STACK, "the instruction stack is empty")
+        if mode == spaces.Mode.PHASE:
+            if self.phase == spaces.Phase.MAKE:
                 return edits.EditResult(
-                    False, S.Code.WRONG_PHASE, "already in the make phase (use done to finish)"
+                    False, spaces.Code.WRONG_PHASE, "already in the make phase (use done to finish)"
                 )
-            self.phase = S.Phase.MAKE
+            self.phase = spaces.Phase.MAKE
             self.scene.clear()
             self._error = match_statistics(self.scene.assembly(), self.target_assembly).error
             return edits.EditResult(True)
-        if mode == S.Mode.DONE:
+        if mode == spaces.Mode.DONE:
             return edits.EditResult(True)
-        button = S.integer("button", action["button"])
+        button = spaces.integer("button", action["button"])
         if button not in (0, 1):
-            raise S.BadAction(f"button must be 0 or 1, got {button}")
+            raise spaces.BadAction(f"button must be 0 or 1, got {button}")
         size = self.config.image_size
-        click_pixel = S.pixel("click", action["click"], size, size)
+        click_pixel = spaces.pixel("click", action["click"], size, size)
         parameter = self._parameter(mode, action)
-        release_pixel = S.pixel("release", action["release"], size, size) if mode == S.Mode.ASSEMBLE else None
+        release_pixel = (
+            spaces.pixel("release", action["release"], size, size) if mode == spaces.Mode.ASSEMBLE else None
+        )
         click = self._read_snap(click_pixel, stud=button == 1)
         if click is None:
             return edits.EditResult(
-                False, S.Code.NO_SNAP, f"the click {click_pixel} is not on a connection point"
+                False, spaces.Code.NO_SNAP, f"the click {click_pixel} is not on a connection point"
             )
-        if mode == S.Mode.DISASSEMBLE:
+        if mode == spaces.Mode.DISASSEMBLE:
             return edits.remove(self.scene, *click)
         if release_pixel is not None:
             return edits.pick_and_place(self.scene, click, self._read_snap(release_pixel, stud=button == 0))
         frame = self.camera.axis_frame()
-        if mode == S.Mode.ROTATE:
+        if mode == spaces.Mode.ROTATE:
             return edits.rotate(self.scene, *click, ORTHOGONAL_ROTATIONS[parameter], frame)
-        axis, distance = S.translation(parameter)
+        axis, distance = spaces.translation(parameter)
         return edits.translate(self.scene, *click, axis, distance, frame)
 
     @staticmethod
-    def _parameter(mode: S.Mode, action: dict[str, Any]) -> int:
+    def _parameter(mode: spaces.Mode, action: dict[str, Any]) -> int:
         """The rotation or translation index of a rotate or translate action (0 for other modes)."""
-        if mode == S.Mode.ROTATE:
-            index = S.integer("rotation", action["rotation"])
-            if not 0 < index < S.NUM_ROTATIONS:
-                raise S.BadAction(
-                    f"rotation must be 1..{S.NUM_ROTATIONS - 1} (0 is the identity), got {index}"
+        if mode == spaces.Mode.ROTATE:
+            index = spaces.integer("rotation", action["rotation"])
+            if not 0 < index < spaces.NUM_ROTATIONS:
+                raise spaces.BadAction(
+                    f"rotation must be 1..{spaces.NUM_ROTATIONS - 1} (0 is the identity), got {index}"
                 )
             return index
-        if mode == S.Mode.TRANSLATE:
-            index = S.integer("translation", action["translation"])
-            if not 0 <= index < S.NUM_TRANSLATIONS:
-                raise S.BadAction(f"translation must be 0..{S.NUM_TRANSLATIONS - 1}, got {index}")
+        if mode == spaces.Mode.TRANSLATE:
+            index = spaces.integer("translation", action["translation"])
+            if not 0 <= index < spaces.NUM_TRANSLATIONS:
+                raise spaces.BadAction(f"translation must be 0..{spaces.NUM_TRANSLATIONS - 1}, got {index}")
             return index
         return 0
 
@@ -324,8 +328,8 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
             return scene.copy(), -1
         if "index" in options:
             try:
-                index = S.integer("reset option 'index'", options["index"])
-            except S.BadAction as exc:
+                index = spaces.integer("reset option 'index'", options["index"])
+            except spaces.BadAction as exc:
                 raise EnvOptionError(str(exc)) from None
         else:
             index = int(self.np_random.integers(self.scenes.count(self.config.split)))
@@ -333,12 +337,14 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
 
     def _insert(self, class_id: int, color_index: int) -> edits.EditResult:
         if not 1 <= class_id <= self.max_class_id:
-            raise S.BadAction(f"shape must be a class id 1..{self.max_class_id}, got {class_id}")
+            raise spaces.BadAction(f"shape must be a class id 1..{self.max_class_id}, got {class_id}")
         if not 0 <= color_index < len(self.colors):
-            raise S.BadAction(f"color must be a palette index 0..{len(self.colors) - 1}, got {color_index}")
+            raise spaces.BadAction(
+                f"color must be a palette index 0..{len(self.colors) - 1}, got {color_index}"
+            )
         if len(self.scene) >= self.config.max_instances:
             return edits.EditResult(
-                False, S.Code.FULL, f"the scene holds max_instances={self.config.max_instances}"
+                False, spaces.Code.FULL, f"the scene holds max_instances={self.config.max_instances}"
             )
         return edits.insert(self.scene, shape_by_id(class_id), self.colors[color_index])
 
@@ -368,7 +374,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
         return src, int(others[self.np_random.integers(len(others))])
 
     def _reward(self) -> float:
-        if self.phase != S.Phase.MAKE:
+        if self.phase != spaces.Phase.MAKE:
             return 0.0
         error = match_statistics(self.scene.assembly(), self.target_assembly).error
         reward = (self._error - error) / (3.0 * max(len(self.target_assembly), 1))
@@ -401,7 +407,7 @@ class BreakAndMakeEnv(gym.Env[dict[str, Any], dict[str, Any]]):
             obs["recolor"] = np.array(self.recolor, dtype=np.int64)
         if self.config.assemblies:
             target = top.assembly if top is not None else Assembly.empty()
-            if self.recolor is not None and self.phase == S.Phase.MAKE:
+            if self.recolor is not None and self.phase == spaces.Phase.MAKE:
                 target = _recolored(target, *(self.colors[i] for i in self.recolor))
             for key, value in (
                 ("assembly", self.scene.assembly()),

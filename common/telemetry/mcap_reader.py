@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from mcap.writer import MCAP0_MAGIC
 
 from common.errors import EpisodeLogError
-from common.telemetry import channels as C
+from common.telemetry import channels
 from common.telemetry.codec import decode_action, decode_image
 
 _DAMAGE = (
@@ -113,24 +113,26 @@ class EpisodeLogReader:
             if reader.get_summary() is None:
                 raise EpisodeLogError(f"{self.path}: truncated or unfinished (no summary section)")
             found = [(m.name, m.metadata) for m in reader.iter_metadata()]
-            if C.FORMAT_RECORD not in (name for name, _ in found):  # another's metadata need not be JSON
+            if channels.FORMAT_RECORD not in (
+                name for name, _ in found
+            ):  # another's metadata need not be JSON
                 raise EpisodeLogError(f"{self.path}: an MCAP file, but not an InstructioNet episode log")
             records = [(name, {k: json.loads(v) for k, v in values.items()}) for name, values in found]
-        formats = [values for name, values in records if name == C.FORMAT_RECORD]
-        if formats[0].get("format") != C.FORMAT:
+        formats = [values for name, values in records if name == channels.FORMAT_RECORD]
+        if formats[0].get("format") != channels.FORMAT:
             raise EpisodeLogError(f"{self.path}: an MCAP file, but not an InstructioNet episode log")
-        if formats[0].get("version") != C.FORMAT_VERSION:
+        if formats[0].get("version") != channels.FORMAT_VERSION:
             raise EpisodeLogError(
                 f"{self.path}: episode log format version {formats[0].get('version')!r}; "
-                f"this reader reads version {C.FORMAT_VERSION}"
+                f"this reader reads version {channels.FORMAT_VERSION}"
             )
-        runs = [values for name, values in records if name == C.RUN_RECORD]
+        runs = [values for name, values in records if name == channels.RUN_RECORD]
         if len(runs) != 1:
             raise EpisodeLogError(f"{self.path}: {len(runs)} run metadata records, expected 1")
         self.run: dict[str, Any] = runs[0]
         """The run's metadata: run_id, episodes, scene_ids and what the writer was given."""
         try:
-            entries = [EpisodeEntry(**values) for name, values in records if name == C.EPISODE_RECORD]
+            entries = [EpisodeEntry(**values) for name, values in records if name == channels.EPISODE_RECORD]
         except TypeError as exc:
             raise EpisodeLogError(f"{self.path}: malformed episode record: {exc}") from None
         self.episodes: tuple[EpisodeEntry, ...] = tuple(sorted(entries, key=lambda e: e.start_ns))
@@ -177,19 +179,23 @@ class EpisodeLogReader:
     def read(self, episode_index: int, images: bool = True) -> RecordedEpisode:
         """The episode's steps, scores and (with `images`) its observation and target frames."""
         entry = self.entry(episode_index)
-        topics = [C.ACTION.topic, C.LABEL.topic, C.STEP.topic, C.SCORES.topic]
+        topics = [channels.ACTION.topic, channels.LABEL.topic, channels.STEP.topic, channels.SCORES.topic]
         if images:
-            topics += [C.OBSERVATION.topic, C.TARGET.topic]
+            topics += [channels.OBSERVATION.topic, channels.TARGET.topic]
         found: dict[str, list[dict[str, Any]]] = {topic: [] for topic in topics}
         with self._reading(f" (episode {episode_index})") as reader:
             for _, channel, message in reader.iter_messages(
                 topics=topics, starting_at=entry.start_ns, ending_before=entry.end_ns
             ):
                 found[channel.topic].append(json.loads(message.data))
-            expected = {C.ACTION.topic: entry.steps, C.LABEL.topic: entry.steps, C.STEP.topic: entry.steps}
-            expected[C.SCORES.topic] = 1
+            expected = {
+                channels.ACTION.topic: entry.steps,
+                channels.LABEL.topic: entry.steps,
+                channels.STEP.topic: entry.steps,
+            }
+            expected[channels.SCORES.topic] = 1
             if images:
-                expected[C.OBSERVATION.topic] = expected[C.TARGET.topic] = entry.frames
+                expected[channels.OBSERVATION.topic] = expected[channels.TARGET.topic] = entry.frames
             for topic, count in expected.items():
                 if len(found[topic]) != count:
                     raise EpisodeLogError(
@@ -205,14 +211,17 @@ class EpisodeLogReader:
                     result=result,
                 )
                 for action, label, result in zip(
-                    found[C.ACTION.topic], found[C.LABEL.topic], found[C.STEP.topic], strict=True
+                    found[channels.ACTION.topic],
+                    found[channels.LABEL.topic],
+                    found[channels.STEP.topic],
+                    strict=True,
                 )
             )
             if [s.index for s in steps] != list(range(entry.steps)):
                 raise EpisodeLogError(f"{self.path}: episode {episode_index}'s steps are out of order")
-            observations = tuple(decode_image(m) for m in found.get(C.OBSERVATION.topic, []))
-            targets = tuple(decode_image(m) for m in found.get(C.TARGET.topic, []))
-        return RecordedEpisode(entry, steps, observations, targets, found[C.SCORES.topic][0])
+            observations = tuple(decode_image(m) for m in found.get(channels.OBSERVATION.topic, []))
+            targets = tuple(decode_image(m) for m in found.get(channels.TARGET.topic, []))
+        return RecordedEpisode(entry, steps, observations, targets, found[channels.SCORES.topic][0])
 
 
 def _label(label: dict[str, Any] | None) -> dict[str, Any] | None:

@@ -19,7 +19,7 @@ from common.metrics.scores import Scores
 from common.render.protocol import SceneRenderer
 from common.rollout.episode import EpisodeRun, Step
 from common.rollout.policy import Policy
-from common.telemetry import channels as C
+from common.telemetry import channels
 from common.telemetry.codec import compressed_image, dumps, encode_action, encode_label
 
 RESERVED_RUN_KEYS = ("episodes", "scene_ids")
@@ -102,7 +102,7 @@ class EpisodeLogWriter:
         self._writer.start(profile="", library="instructionet")
         self._channels: dict[str, int] = {}
         self._pending: list[tuple[int, int, bytes]] = []
-        for spec in C.CHANNELS:
+        for spec in channels.CHANNELS:
             schema_id = self._writer.register_schema(
                 name=spec.schema_name, encoding="jsonschema", data=dumps(spec.schema)
             )
@@ -110,10 +110,10 @@ class EpisodeLogWriter:
                 topic=spec.topic, message_encoding="json", schema_id=schema_id
             )
         self._writer.add_metadata(
-            C.FORMAT_RECORD, _metadata({"format": C.FORMAT, "version": C.FORMAT_VERSION})
+            channels.FORMAT_RECORD, _metadata({"format": channels.FORMAT, "version": channels.FORMAT_VERSION})
         )
 
-    def _add(self, spec: C.ChannelSpec, time_ns: int, message: Mapping[str, Any]) -> None:
+    def _add(self, spec: channels.ChannelSpec, time_ns: int, message: Mapping[str, Any]) -> None:
         """Encode a message of the episode being written; write_episode writes them once all encode."""
         self._pending.append((self._channels[spec.topic], time_ns, dumps(message)))
 
@@ -158,10 +158,10 @@ class EpisodeLogWriter:
         self._pending = []
         start = self._clock
         for step in steps:
-            time_ns = start + step.index * C.STEP_NS
+            time_ns = start + step.index * channels.STEP_NS
             self._images(step.observation, time_ns)
             self._add(
-                C.ACTION,
+                channels.ACTION,
                 time_ns,
                 {
                     "episode": episode_index,
@@ -173,10 +173,10 @@ class EpisodeLogWriter:
             label: dict[str, Any] = {"episode": episode_index, "step": step.index, "labelled": False}
             if step.expert is not None:
                 label.update(labelled=True, label=encode_label(step.expert))
-            self._add(C.LABEL, time_ns, label)
+            self._add(channels.LABEL, time_ns, label)
             info = step.info
             self._add(
-                C.STEP,
+                channels.STEP,
                 time_ns,
                 {
                     "episode": episode_index,
@@ -195,7 +195,7 @@ class EpisodeLogWriter:
                     "expert_seconds": step.expert_seconds,
                 },
             )
-        end_ns = start + len(steps) * C.STEP_NS
+        end_ns = start + len(steps) * channels.STEP_NS
         if final_observation is not None:
             self._images(final_observation, end_ns)
         last = steps[-1] if steps else None
@@ -205,7 +205,9 @@ class EpisodeLogWriter:
             "gave_up": last.gave_up if last else True,
         }
         self._add(
-            C.SCORES, end_ns, {"episode": episode_index, "steps": len(steps), **final.as_dict(), **ending}
+            channels.SCORES,
+            end_ns,
+            {"episode": episode_index, "steps": len(steps), **final.as_dict(), **ending},
         )
         for channel_id, time_ns, data in self._pending:
             self._writer.add_message(
@@ -218,7 +220,7 @@ class EpisodeLogWriter:
             self._sequence += 1
         self._pending = []
         self._writer.add_metadata(
-            C.EPISODE_RECORD,
+            channels.EPISODE_RECORD,
             _metadata(
                 {
                     "episode_index": episode_index,
@@ -237,18 +239,20 @@ class EpisodeLogWriter:
         )
         self._episodes.append(episode_index)
         self._scene_ids.append(scene_index)
-        self._clock = end_ns + C.STEP_NS + C.EPISODE_GAP_NS
+        self._clock = end_ns + channels.STEP_NS + channels.EPISODE_GAP_NS
 
     def _images(self, observation: Mapping[str, Any], time_ns: int) -> None:
-        self._add(C.OBSERVATION, time_ns, compressed_image(observation["image"], time_ns, "observation"))
-        self._add(C.TARGET, time_ns, compressed_image(observation["target_image"], time_ns, "target"))
+        self._add(
+            channels.OBSERVATION, time_ns, compressed_image(observation["image"], time_ns, "observation")
+        )
+        self._add(channels.TARGET, time_ns, compressed_image(observation["target_image"], time_ns, "target"))
 
     def close(self) -> None:
         """Finish the file (run metadata, summary, index) and move it to its final name."""
         if self._file is None:
             return
         self._writer.add_metadata(
-            C.RUN_RECORD,
+            channels.RUN_RECORD,
             _metadata({**self.run, "episodes": len(self._episodes), "scene_ids": self._scene_ids}),
         )
         self._writer.finish()

@@ -13,7 +13,7 @@ from common.env.break_and_make import BreakAndMakeEnv
 from common.errors import EpisodeLogError, InstructioNetError
 from common.rollout.episode import EpisodeRun
 from common.rollout.policy import Mixture, RandomPolicy
-from common.telemetry import channels as C
+from common.telemetry import channels
 from common.telemetry.mcap_reader import EpisodeLogReader
 from common.telemetry.mcap_writer import EpisodeLogWriter, log_episodes
 from common.telemetry.replay import replay_episodes
@@ -135,7 +135,7 @@ def test_an_mcap_file_of_someone_else_is_refused(tmp_path: Path) -> None:
 
 def test_another_format_version_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "future.mcap"
-    monkeypatch.setattr(C, "FORMAT_VERSION", 2)
+    monkeypatch.setattr(channels, "FORMAT_VERSION", 2)
     EpisodeLogWriter(path).close()
     monkeypatch.undo()
     with pytest.raises(EpisodeLogError, match="format version 2; this reader reads version 1"):

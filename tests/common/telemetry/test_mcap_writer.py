@@ -18,7 +18,7 @@ from PIL import Image
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy
-from common.telemetry import channels as C
+from common.telemetry import channels
 from common.telemetry.mcap_reader import EpisodeLogReader
 from common.telemetry.mcap_writer import EpisodeLogWriter, remove_abandoned
 from tests.fakes import FakeRenderer
@@ -106,22 +106,22 @@ def _conforms(value: object, schema: dict, where: str) -> None:
             _conforms(item, schema["items"], f"{where}[{i}]")
 
 
-@pytest.mark.parametrize("spec", C.CHANNELS, ids=lambda spec: spec.topic)
-def test_every_schema_is_one_foxglove_reads(spec: C.ChannelSpec) -> None:
+@pytest.mark.parametrize("spec", channels.CHANNELS, ids=lambda spec: spec.topic)
+def test_every_schema_is_one_foxglove_reads(spec: channels.ChannelSpec) -> None:
     _foxglove_can_parse(spec.schema, spec.topic)
 
 
 @pytest.mark.parametrize("log", ["expert_log", "mixed_log"])
 def test_every_message_conforms_to_its_schema(log: str, request: pytest.FixtureRequest) -> None:
-    schemas = {spec.topic: spec.schema for spec in C.CHANNELS}
+    schemas = {spec.topic: spec.schema for spec in channels.CHANNELS}
     for topic, _, message in _messages(request.getfixturevalue(log)):
         _conforms(message, schemas[topic], topic)
 
 
 def test_images_are_png_in_base64_stamped_with_the_synthetic_clock(expert_log: Path) -> None:
     images = [(t, m) for topic, t, m in _messages(expert_log) if topic == "/observation"]
-    first_episode = [(t, m) for t, m in images if t < C.EPISODE_GAP_NS]
-    assert [t for t, _ in first_episode] == [i * C.STEP_NS for i in range(len(first_episode))]
+    first_episode = [(t, m) for t, m in images if t < channels.EPISODE_GAP_NS]
+    assert [t for t, _ in first_episode] == [i * channels.STEP_NS for i in range(len(first_episode))]
     for time_ns, message in first_episode:
         assert message["format"] == "png" and message["frame_id"] == "observation"
         assert message["timestamp"] == {"sec": time_ns // 10**9, "nsec": time_ns % 10**9}
@@ -153,13 +153,13 @@ def test_metadata_holds_the_run_and_each_episode(expert_log: Path) -> None:
             for m in make_reader(handle).iter_metadata()
         ]
     names = [name for name, _ in records]
-    assert names.count(C.FORMAT_RECORD) == names.count(C.RUN_RECORD) == 1
-    assert names.count(C.EPISODE_RECORD) == 3
-    run = dict(records)[C.RUN_RECORD]
+    assert names.count(channels.FORMAT_RECORD) == names.count(channels.RUN_RECORD) == 1
+    assert names.count(channels.EPISODE_RECORD) == 3
+    run = dict(records)[channels.RUN_RECORD]
     assert run["run_id"] == "test-run" and run["config"] == {"preset": "rc2-cpu", "alpha": 0.5}
     assert run["dataset"] == "rc-2" and run["seed"] == 0 and run["policy_version"] == 0
     assert run["scene_ids"] == [0, 1, 2] and run["episodes"] == 3
-    episodes = [values for name, values in records if name == C.EPISODE_RECORD]
+    episodes = [values for name, values in records if name == channels.EPISODE_RECORD]
     assert [(e["episode_index"], e["seed"], e["scene_index"]) for e in episodes] == [
         (0, 0, 0),
         (1, 1, 1),

@@ -13,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 
 from common.errors import WireError
-from common.telemetry import channels as C
+from common.telemetry import channels
 from common.telemetry.mcap_reader import EpisodeLogReader
 from common.telemetry.replay import replay_episodes
 from common.train.config import train_preset
@@ -64,15 +64,13 @@ def test_an_evaluation_reports_appends_a_row_and_logs_replayable_episodes(
     with open(path, "rb") as handle:
         summary = make_reader(handle).get_summary()
     assert summary is not None
-    channels = {
-        c.topic: (c.message_encoding, summary.schemas[c.schema_id]) for c in summary.channels.values()
-    }
-    assert set(channels) == {spec.topic for spec in C.CHANNELS}
-    for spec in C.CHANNELS:
-        encoding, schema = channels[spec.topic]
+    logged = {c.topic: (c.message_encoding, summary.schemas[c.schema_id]) for c in summary.channels.values()}
+    assert set(logged) == {spec.topic for spec in channels.CHANNELS}
+    for spec in channels.CHANNELS:
+        encoding, schema = logged[spec.topic]
         assert (encoding, schema.encoding, schema.name) == ("json", "jsonschema", spec.schema_name)
         assert json.loads(schema.data) == spec.schema
-    assert channels["/observation"][1].name == "foxglove.CompressedImage"
+    assert logged["/observation"][1].name == "foxglove.CompressedImage"
 
     log = EpisodeLogReader(path)
     run = log.run
