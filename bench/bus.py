@@ -219,7 +219,12 @@ def router(log: Path) -> Iterator[tuple[str, int]]:
     with open(log, "w") as out:
         process = subprocess.Popen(
             # The router command's own function, without the CLI that imports every other command.
-            [sys.executable, "-c", f"from services.router.main import run; run([{endpoint!r}])"],
+            [
+                sys.executable,
+                "-c",
+                "from services.router.config import RouterConfig; from services.router.main import run; "
+                f"run(RouterConfig(listen=({endpoint!r},)))",
+            ],
             stdout=out,
             stderr=subprocess.STDOUT,
             env={**os.environ, "PYTHONUNBUFFERED": "1"},

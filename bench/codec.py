@@ -9,10 +9,11 @@ import numpy as np
 
 from bench.common import parse_args, pin_cores, report, time_repeats
 from bench.scenes import rendered_steps
+from common.policy.batch import collate
 from common.policy.config import preset
 from common.policy.network import InstructioNet
+from common.train.transitions import batch_from_steps
 from common.wire import codec
-from common.wire.convert import batch_from_steps, training_pairs
 from common.wire.messages import TransitionBatch, Weights
 
 BATCH = 64
@@ -34,6 +35,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     raw = BATCH * 2 * int(np.prod(batch.transitions[0].image_shape))
     print(f"{BATCH} transitions: {len(data) / 1024:.0f} KiB on the wire ({raw / 1024:.0f} KiB of raw images)")
     decoded = codec.decode(data, TransitionBatch)
+    tiny = preset("tiny", num_colors=64, num_shapes=256)  # heads wide enough for any RC-4 label
+
+    def to_tensors() -> object:
+        return collate(decoded.transitions, decoded.instructions, tiny)
+
     model = InstructioNet(preset("small"))
     weights = Weights("bench", 1, "small", {k: v.numpy() for k, v in model.state_dict().items()})
     weights_data = codec.encode(weights)
@@ -42,7 +48,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         "batch_bytes": float(len(data)),
         "batch_encode_mb_per_s": rate(lambda: codec.encode(batch), len(data) / MB, repeats),
         "batch_decode_mb_per_s": rate(lambda: codec.decode(data, TransitionBatch), len(data) / MB, repeats),
-        "batch_to_pairs_transitions_per_s": rate(lambda: training_pairs(decoded), BATCH, repeats),
+        # Wire transitions to the training batch's tensors (was: to (observation, label) pairs, which
+        # collate then stacked; the old name is kept for that same step).
+        "batch_to_pairs_transitions_per_s": rate(to_tensors, BATCH, repeats),
         "weights_encode_mb_per_s": rate(
             lambda: codec.encode(weights), len(weights_data) / MB, max(5, repeats // 10)
         ),

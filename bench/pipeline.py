@@ -125,11 +125,11 @@ def actor_alone(seconds: float) -> float:
 
     from common.env.break_and_make import BreakAndMakeEnv
     from common.policy.network import InstructioNet
+    from common.policy.weights import to_weights
     from common.rollout.pool import EnvPool
     from common.train.config import train_preset
-    from common.train.loop import policy_config_for
+    from common.train.model import policy_config_for
     from common.wire.codec import encode
-    from common.wire.weights import to_weights
     from services.actor.core import ActorCore
     from services.actor.outbox import Outbox
 

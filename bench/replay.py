@@ -24,9 +24,10 @@ import numpy as np
 
 from bench.common import parse_args, pin_cores, report
 from bench.scenes import rendered_steps
+from common.train.transitions import LABEL_FIELDS, batch_from_steps
 from common.wire.codec import decode, encode
-from common.wire.convert import LABEL_FIELDS, batch_from_steps, training_pairs
-from common.wire.messages import TransitionBatch
+from common.wire.images import decompress_image
+from common.wire.messages import SampleBatch, TransitionBatch
 from services.replay.core import ReplayCore
 
 BATCH = 64
@@ -57,22 +58,45 @@ def inserts_per_s(items: list[TransitionBatch], capacity: int) -> float:
     return len(items) * BATCH / seconds
 
 
+def sample_to_batch_ms(samples: Sequence[SampleBatch]) -> float:
+    """Median ms from a SampleBatch to the tensors of a PolicyBatch, as the learner collates it (CPU)."""
+    from common.policy.batch import collate
+    from common.train.config import train_preset
+    from common.train.model import policy_config_for
+
+    config = policy_config_for(train_preset("rc2-cpu", dataset="rc-8"))
+    timings = []
+    for sample in samples:
+        start = time.perf_counter()
+        collate(sample.transitions, sample.instructions, config)
+        timings.append(time.perf_counter() - start)
+    return 1000 * statistics.median(timings)
+
+
 def raw_tensors(batch: TransitionBatch) -> dict[str, Any]:
     """A batch as a PyTorch user stores it: stacked raw tensors, one row per transition."""
     import torch
 
-    pairs = training_pairs(batch)
+    rows = batch.transitions
+    shape = rows[0].image_shape
+    images = {(i.episode_id, i.digest): decompress_image(i.image, shape) for i in batch.instructions}
+    blank = np.zeros(shape, np.uint8)
+
+    def masks(name: str) -> np.ndarray:
+        packed = np.stack([np.frombuffer(getattr(t, name), np.uint8) for t in rows])
+        return np.unpackbits(packed, axis=1, count=shape[0] * shape[1]).reshape(len(rows), *shape[:2])
+
     columns: dict[str, np.ndarray] = {
-        "image": np.stack([obs["image"] for obs, _ in pairs]),
-        "target_image": np.stack([obs["target_image"] for obs, _ in pairs]),
-        "phase": np.array([obs["phase"] for obs, _ in pairs], np.int64),
-        "click_mask": np.stack([label.click_mask for _, label in pairs]),
-        "release_mask": np.stack([label.release_mask for _, label in pairs]),
-        "reward": np.array([t.reward for t in batch.transitions], np.float32),
-        "done": np.array([t.last for t in batch.transitions]),
+        "image": np.stack([decompress_image(t.image, shape) for t in rows]),
+        "target_image": np.stack([images.get((t.episode_id, t.instruction), blank) for t in rows]),
+        "phase": np.array([t.phase for t in rows], np.int64),
+        "click_mask": masks("click_mask").astype(bool),
+        "release_mask": masks("release_mask").astype(bool),
+        "reward": np.array([t.reward for t in rows], np.float32),
+        "done": np.array([t.last for t in rows]),
     }
     for key in (*LABEL_FIELDS, "click", "release"):
-        columns[key] = np.array([np.asarray(label.action[key], np.int64) for _, label in pairs])
+        columns[key] = np.array([getattr(t, key) for t in rows], np.int64)
     return {key: torch.from_numpy(np.ascontiguousarray(value)) for key, value in columns.items()}
 
 
@@ -161,6 +185,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 start = time.perf_counter()
                 sample()
                 timings.setdefault(kind, []).append(time.perf_counter() - start)
+        drawn = [core.sample(64, rng) for _ in range(50 if args.quick else 500)]
+        to_batch = sample_to_batch_ms(drawn)
         core.close()
         raw_bytes = {
             kind: float(sum(v[0].nbytes for v in peer.rows[0].values())) for kind, peer in peers.items()
@@ -168,6 +194,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     figures = {
         "inserts_per_s": round(statistics.median(inserts["ours"]), 1),
         "sample64_p50_ms": round(1000 * statistics.median(timings["ours"]), 3),
+        "sample64_to_batch_ms": round(to_batch, 3),
         "bytes_per_transition_rc8": round(statistics.median(len(encode(b)) / BATCH for b in rc8[:4]), 1),
         "bytes_per_transition_rcv": round(statistics.median(len(encode(b)) / BATCH for b in rcv[:4]), 1),
     }
@@ -175,6 +202,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"  durable inserts (fsync per batch of {BATCH}), RC-8: {figures['inserts_per_s']:,.0f} transitions/s"
     )
     print(f"  sample of 64 (drawn and encoded) from {len(rc8) * BATCH}: p50 {figures['sample64_p50_ms']} ms")
+    print(f"  a SampleBatch of 64 to the tensors of a PolicyBatch (collate): p50 {to_batch:.3f} ms")
     print(
         f"  journal bytes per transition (images zstd, masks packed, instruction images once per batch): "
         f"RC-8 {figures['bytes_per_transition_rc8']:,.0f}, RC-V {figures['bytes_per_transition_rcv']:,.0f}"
@@ -182,6 +210,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     units = {
         "inserts_per_s": "transitions/s",
         "sample64_p50_ms": "ms",
+        "sample64_to_batch_ms": "ms",
         "bytes_per_transition_rc8": "B",
         "bytes_per_transition_rcv": "B",
     }

@@ -15,7 +15,7 @@ if [[ -n "${INET_METRICS_PORTS:-}" ]]; then
         if flock -n 8; then
             if ! (exec 3<>"/dev/tcp/127.0.0.1/$port") 2>/dev/null; then
                 echo "docker-entrypoint: metrics on port $port (the first free one of $INET_METRICS_PORTS)" >&2
-                exec python3 -m common.cli "$@" --metrics-port "$port"
+                exec python3 -m cli "$@" --metrics-port "$port"
             fi
             flock -u 8
         fi
@@ -24,4 +24,4 @@ if [[ -n "${INET_METRICS_PORTS:-}" ]]; then
     echo "docker-entrypoint: no free port in INET_METRICS_PORTS=$INET_METRICS_PORTS" >&2
     exit 1
 fi
-exec python3 -m common.cli "$@"
+exec python3 -m cli "$@"

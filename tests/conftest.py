@@ -16,10 +16,15 @@ import os
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import functools
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+
+if TYPE_CHECKING:
+    from common.wire.messages import SampleBatch, TransitionBatch
 
 REQUIRE_EGL_ENV = "INSTRUCTIONET_REQUIRE_EGL"
 
@@ -84,3 +89,40 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 def rng() -> np.random.Generator:
     """A fresh, seeded generator per test (seed 0), so tests are deterministic and independent."""
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="session")
+def labelled_batch() -> TransitionBatch:
+    """The expert's steps of two RC-2 episodes as one batch, acted by policy version 0."""
+    from common.env.break_and_make import BreakAndMakeEnv
+    from common.rollout.episode import run_episode
+    from common.rollout.policy import ExpertPolicy
+    from common.train.transitions import batch_from_steps
+    from tests.fakes import FakeRenderer
+
+    env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2", split="test")
+    steps = [s for i in range(2) for s in run_episode(env, ExpertPolicy(), seed=i, index=i, episode_id=i)]
+    env.close()
+    return batch_from_steps("actor-test", 0, steps)
+
+
+Sampler = Callable[..., "SampleBatch"]
+"""sample(count, start=0, acted_by=0): a replay's SampleBatch of `labelled_batch` rows."""
+
+
+@pytest.fixture(scope="session")
+def sample(labelled_batch: TransitionBatch) -> Sampler:
+    """Draws `count` of the transitions from `start` as a replay's SampleBatch, acted by `acted_by`."""
+
+    def draw(count: int, start: int = 0, acted_by: int = 0) -> SampleBatch:
+        from common.wire.messages import SampleBatch
+
+        chosen = tuple(
+            replace(t, policy_version=acted_by) for t in labelled_batch.transitions[start : start + count]
+        )
+        needed = {(t.episode_id, t.instruction) for t in chosen}
+        images = tuple(i for i in labelled_batch.instructions if (i.episode_id, i.digest) in needed)
+        held = len(labelled_batch.transitions)
+        return SampleBatch(chosen, images, held, held)
+
+    return draw

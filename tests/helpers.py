@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 
 import pytest
 
-from common.cli import main
+from cli import main
 
 
 def fails(argv: list[str], capsys: pytest.CaptureFixture[str], *expected: str) -> str:
@@ -42,7 +42,7 @@ def command(
     `prefix` runs it through another command (e.g. `ip netns exec NS`); `env` adds variables.
     """
     return subprocess.Popen(
-        [*prefix, sys.executable, "-m", "common.cli", *args],
+        [*prefix, sys.executable, "-m", "cli", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

@@ -8,9 +8,9 @@ import gymnasium as gym
 import numpy as np
 
 from common.env.break_and_make import BreakAndMakeEnv
+from common.env.seeding import episode_rng
 from common.expert.expert import Expert
 from common.expert.state import ExpertLabel, ExpertState
-from common.rollout.seeding import episode_rng
 
 
 class ExpertWrapper(gym.Wrapper[dict[str, Any], dict[str, Any], dict[str, Any], dict[str, Any]]):

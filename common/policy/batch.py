@@ -1,20 +1,26 @@
-"""PolicyBatch, the training batch the losses take, and collate() from (observation, ExpertLabel) pairs."""
+"""PolicyBatch, the training batch the losses take, and collate(): wire Transitions straight to tensors."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
 
 from common.env.spaces import MODE_KEYS, Mode
 from common.errors import PolicyError
-from common.expert.state import ExpertLabel
 from common.policy.config import PolicyConfig
 from common.policy.network import PARAMETERS, Choices, head_sizes
-from common.policy.obs import ObsTensors, observation_tensors
+from common.policy.obs import ObsTensors, images_to_float
+from common.wire.images import decompress_image
+from common.wire.messages import InstructionImage, Transition
+
+LABELS = ("mode", *PARAMETERS)
+"""The discrete label of every row, one Transition field and one head each."""
+
+_NEEDS = {name: np.array([name in MODE_KEYS[mode] for mode in Mode]) for name in ("click", "release")}
+"""Per mode, whether its label needs a click (release) pixel, so its mask must hold one."""
 
 
 @dataclass(frozen=True)
@@ -47,69 +53,95 @@ class PolicyBatch:
         )
 
 
-def _field(action: Mapping[str, Any], key: str, size: int, row: int) -> int:
-    value = int(np.asarray(action[key]))
-    if not 0 <= value < size:
-        raise PolicyError(f"label {row}: {key} {value} is outside the head's 0..{size - 1}")
-    return value
-
-
 def collate(
-    items: Sequence[tuple[Mapping[str, Any], ExpertLabel]],
+    transitions: Sequence[Transition],
+    instructions: Iterable[InstructionImage],
     config: PolicyConfig,
     device: torch.device | str = "cpu",
 ) -> PolicyBatch:
-    """Stack (observation dict, expert label) pairs into a PolicyBatch on `device`.
+    """Decompress wire transitions into one PolicyBatch on `device`, every field stacked once.
+
+    Each distinct instruction image is decompressed once, however many rows show it; masks are
+    unpacked for the whole batch in one call. Images travel to the device as uint8.
 
     Args:
-        items: what a rollout stores per step: `Step.observation` and `Step.expert`.
+        transitions: the rows (a TransitionBatch's or a SampleBatch's).
+        instructions: the instruction images they name, by (episode_id, digest); more are ignored.
         config: the model's config (image size, head sizes, recolor).
         device: where the tensors go.
 
     Raises:
-        PolicyError: an empty batch, an invalid (TERMINATE EARLY) label, a label value outside its
-            head, a mask of the wrong size, or an empty mask where the expert's mode needs a pixel.
+        PolicyError: an empty batch, an image of another size than the model's or that does not
+            decompress, a missing instruction image, a missing recolor pair, a label outside its head,
+            or an empty mask where the expert's mode needs a pixel. The
+            message names the row.
     """
-    if not items:
-        raise PolicyError("collate needs at least one (observation, label) pair")
+    if not transitions:
+        raise PolicyError("collate needs at least one transition")
     size = config.image_size
+    shape = (size, size, 3)
+    rows = len(transitions)
+    images = np.empty((rows, *shape), np.uint8)
+    targets = np.zeros((rows, *shape), np.uint8)  # the empty stack's image is zeros
+    named = {(i.episode_id, i.digest): i for i in instructions}
+    decoded: dict[tuple[int, bytes], np.ndarray] = {}
+    for row, t in enumerate(transitions):
+        where = f"row {row} (transition {t.episode_id}/{t.index})"
+        if tuple(t.image_shape) != shape:
+            raise PolicyError(f"{where}: a {tuple(t.image_shape)} image, the model reads {shape}")
+        try:
+            images[row] = decompress_image(t.image, shape)
+            if t.instruction:
+                key = (t.episode_id, t.instruction)
+                if key not in decoded:
+                    if key not in named:
+                        raise PolicyError(f"{where}: its instruction image is not in the batch")
+                    decoded[key] = decompress_image(named[key].image, shape)
+                targets[row] = decoded[key]
+        except ValueError as exc:
+            if isinstance(exc, PolicyError):
+                raise
+            raise PolicyError(f"{where}: {exc}") from None
+    labels = np.array([[getattr(t, name) for name in LABELS] for t in transitions], np.int64)
     sizes = head_sizes(config)
-    values: dict[str, list[int]] = {name: [] for name in ("mode", *PARAMETERS)}
-    pixels: dict[str, list[np.ndarray]] = {"click": [], "release": []}
-    masks: dict[str, list[np.ndarray]] = {"click": [], "release": []}
-    for row, (_, label) in enumerate(items):
-        if not label.valid:
+    for column, name in enumerate(LABELS):
+        bad = np.flatnonzero((labels[:, column] < 0) | (labels[:, column] >= sizes[name]))
+        if bad.size:
             raise PolicyError(
-                f"label {row} is a {label.kind!r} label (the expert gave up); it cannot supervise"
+                f"row {bad[0]}: {name} {labels[bad[0], column]} is outside the head's 0..{sizes[name] - 1}"
             )
-        for name in values:
-            values[name].append(_field(label.action, name, sizes[name], row))
-        mode = Mode(values["mode"][-1])
-        for name in ("click", "release"):
-            mask = np.asarray(getattr(label, f"{name}_mask"), dtype=bool)
-            if mask.shape != (size, size):
-                raise PolicyError(
-                    f"label {row}: {name}_mask is {mask.shape}, the model's images {size}x{size}"
-                )
-            if name in MODE_KEYS[mode] and not mask.any():
-                raise PolicyError(
-                    f"label {row}: {mode.name.lower()} needs a {name} pixel but its mask is empty"
-                )
-            pixel = np.asarray(label.action[name], dtype=np.int64)
-            if pixel.shape != (2,) or not ((0 <= pixel) & (pixel < size)).all():
-                raise PolicyError(
-                    f"label {row}: {name} {pixel.tolist()} is not a pixel of a {size}x{size} image"
-                )
-            pixels[name].append(pixel)
-            masks[name].append(mask)
-    obs = observation_tensors(
-        [obs for obs, _ in items], image_size=size, recolor=config.recolor, device=device
+    pixels, masks = {}, {}
+    for name in ("click", "release"):  # a Transition's pixels and mask sizes fit its image (messages.py)
+        pixel = np.array([getattr(t, name) for t in transitions], np.int64)
+        packed = np.frombuffer(b"".join(getattr(t, f"{name}_mask") for t in transitions), np.uint8)
+        mask = np.unpackbits(packed.reshape(rows, -1), axis=1, count=size * size).reshape(rows, size, size)
+        empty = np.flatnonzero(_NEEDS[name][labels[:, 0]] & ~mask.any(axis=(1, 2)))
+        if empty.size:
+            mode = Mode(int(labels[empty[0], 0])).name.lower()
+            raise PolicyError(f"row {empty[0]}: {mode} needs a {name} pixel but its mask is empty")
+        pixels[name], masks[name] = pixel, mask.view(bool)
+    recolor = None
+    if config.recolor:
+        missing = [row for row, t in enumerate(transitions) if t.recolor is None or len(t.recolor) != 2]
+        if missing:
+            raise PolicyError(
+                f"row {missing[0]}: the model reads a recolor (from, to) pair, the row has none"
+            )
+        recolor = torch.tensor([t.recolor for t in transitions], dtype=torch.int64, device=device)
+    obs = ObsTensors(
+        images_to_float(torch.from_numpy(images).to(device)),
+        images_to_float(torch.from_numpy(targets).to(device)),
+        torch.tensor([t.phase for t in transitions], dtype=torch.int64, device=device),
+        recolor,
     )
+    columns = np.ascontiguousarray(labels.T)
     expert = Choices(
-        **{name: torch.tensor(column, dtype=torch.int64, device=device) for name, column in values.items()},
-        **{name: torch.from_numpy(np.stack(column)).to(device) for name, column in pixels.items()},
+        **{name: torch.from_numpy(columns[column]).to(device) for column, name in enumerate(LABELS)},
+        **{name: torch.from_numpy(pixel).to(device) for name, pixel in pixels.items()},
     )
-    click_mask, release_mask = (
-        torch.from_numpy(np.stack(masks[name])).to(device) for name in ("click", "release")
+    return PolicyBatch(
+        obs,
+        expert,
+        torch.from_numpy(masks["click"]).to(device),
+        torch.from_numpy(masks["release"]).to(device),
     )
-    return PolicyBatch(obs, expert, click_mask, release_mask)

@@ -10,11 +10,11 @@ from typing import Any
 import gymnasium as gym
 
 from common.env.break_and_make import BreakAndMakeEnv
+from common.env.seeding import episode_rng
 from common.expert.expert import Expert
 from common.expert.state import ExpertLabel, ExpertState
 from common.metrics.scores import Scores
 from common.rollout.policy import Policy, PolicyInput
-from common.rollout.seeding import episode_rng
 
 
 @dataclass(frozen=True, eq=False)

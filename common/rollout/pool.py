@@ -8,10 +8,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from common.env.seeding import generator_state, set_generator_state
 from common.expert.expert import Expert
 from common.rollout.episode import EpisodeRun, Step
 from common.rollout.policy import Policy
-from common.rollout.seeding import generator_state, set_generator_state
 
 _POOL = 0x9001
 """Second word of the pool generator's seed (the act() draws), apart from every episode's own."""

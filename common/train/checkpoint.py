@@ -1,15 +1,17 @@
-"""Checkpoints that describe themselves, are written atomically, and load without executing pickle.
+"""The one checkpoint: one schema for the learner service and the Trainer, written atomically, never pickled.
 
-A checkpoint is two files in one folder: `checkpoint.pt` (tensors and plain values: the model and
-policy configs, the weights, the optimiser, the counters, the torch RNG state, the policy version),
-loaded with ``torch.load(weights_only=True)``, and `state.msgpack` (the replay store, the rollout pool
-and the numpy generators: plain data, msgpack). Each file is written to a temporary name and renamed;
-`checkpoint.pt` goes last and names the token of the `state.msgpack` it belongs to, so a crash between
-the two renames is detected at load instead of resuming from a mismatched pair.
+A checkpoint is two files in one folder: `checkpoint.pt`, the `Body` (tensors and plain values) loaded
+with ``torch.load(weights_only=True)``, and `state.msgpack` (plain data: what else the writer restores,
+such as the Trainer's replay store, rollout pool and numpy generators). Each file is written to a
+temporary name and renamed; `checkpoint.pt` goes last and names the token of the `state.msgpack` it
+belongs to, so a crash between the two renames is detected at load instead of resuming from a
+mismatched pair. Format 1 checkpoints (the Trainer's and the learner's schemas before there was one)
+are read into the same `Body`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import secrets
 from dataclasses import dataclass
@@ -21,9 +23,11 @@ import torch
 
 from common.errors import InstructioNetError
 
-FORMAT = 1
+FORMAT = 2
 WEIGHTS = "checkpoint.pt"
 STATE = "state.msgpack"
+KINDS = ("train", "learner")
+"""Who wrote it: the one-process Trainer (`instructionet train`) or the learner service."""
 
 
 class CheckpointError(InstructioNetError, ValueError):
@@ -31,10 +35,36 @@ class CheckpointError(InstructioNetError, ValueError):
 
 
 @dataclass(frozen=True)
-class Checkpoint:
-    """What `load` returns: the tensor part and, when asked for, the plain state."""
+class Body:
+    """What `checkpoint.pt` holds.
 
-    weights: dict[str, Any]
+    Attributes:
+        kind: one of KINDS.
+        preset: the training preset's name, or None for a config of no preset.
+        train_config: `TrainConfig.as_dict()`.
+        policy_config: `PolicyConfig.as_dict()`.
+        model: the model's state dict.
+        optimizer: the optimiser's state dict.
+        counters: train_steps, samples and policy_version (versions count publications), and the
+            writer's own (the Trainer's frames, epochs, episodes).
+        rng: the torch RNG state.
+    """
+
+    kind: str
+    preset: str | None
+    train_config: dict[str, Any]
+    policy_config: dict[str, Any]
+    model: dict[str, Any]
+    optimizer: dict[str, Any]
+    counters: dict[str, int]
+    rng: torch.Tensor
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """What `load` returns: the body and, when asked for, the plain state."""
+
+    body: Body
     state: dict[str, Any] | None
 
 
@@ -48,8 +78,8 @@ def write_atomic(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def save(folder: str | Path, weights: dict[str, Any], state: dict[str, Any]) -> None:
-    """Write both files atomically (state first, then the weights that name it)."""
+def save(folder: str | Path, body: Body, state: dict[str, Any]) -> None:
+    """Write both files atomically (state first, then the body that names it)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     token = secrets.token_hex(8)
@@ -57,18 +87,18 @@ def save(folder: str | Path, weights: dict[str, Any], state: dict[str, Any]) -> 
         folder / STATE, msgpack.packb({"format": FORMAT, "token": token, **state}, use_bin_type=True)
     )
     tmp = folder / f".{WEIGHTS}.tmp"
-    torch.save({"format": FORMAT, "state_token": token, **weights}, tmp)
+    torch.save({"format": FORMAT, "state_token": token, **dataclasses.asdict(body)}, tmp)
     with open(tmp, "rb+") as handle:
         os.fsync(handle.fileno())
     os.replace(tmp, folder / WEIGHTS)
 
 
 def load(folder: str | Path, with_state: bool = True) -> Checkpoint:
-    """Read a checkpoint folder (or a checkpoint.pt path); never unpickles code.
+    """Read a checkpoint folder (or a checkpoint.pt path) of either kind; never unpickles code.
 
     Raises:
-        CheckpointError: missing files, a corrupt or foreign file, a newer format, or a state file
-            that is not the one the weights were written with.
+        CheckpointError: missing files, a corrupt or foreign file, an unknown format or schema, or a
+            state file that is not the one the body was written with.
     """
     path = Path(folder)
     folder = path.parent if path.name == WEIGHTS else path
@@ -76,15 +106,19 @@ def load(folder: str | Path, with_state: bool = True) -> Checkpoint:
     if not weights_path.is_file():
         raise CheckpointError(f"{weights_path}: no checkpoint there")
     try:
-        weights = torch.load(weights_path, map_location="cpu", weights_only=True)
+        raw = torch.load(weights_path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for corrupt or pickled-code files
         raise CheckpointError(
             f"{weights_path}: not a readable checkpoint ({type(exc).__name__}: {exc})"
         ) from None
-    if not isinstance(weights, dict) or weights.get("format") != FORMAT:
-        raise CheckpointError(f"{weights_path}: not an InstructioNet checkpoint of format {FORMAT}")
+    if not isinstance(raw, dict) or raw.get("format") not in (1, FORMAT):
+        found = raw.get("format") if isinstance(raw, dict) else type(raw).__name__
+        raise CheckpointError(
+            f"{weights_path}: not an InstructioNet checkpoint of format 1 or {FORMAT} (found {found!r})"
+        )
+    body = _body(raw, weights_path)
     if not with_state:
-        return Checkpoint(weights, None)
+        return Checkpoint(body, None)
     state_path = folder / STATE
     try:
         state = msgpack.unpackb(state_path.read_bytes(), raw=False, strict_map_key=False)
@@ -92,8 +126,35 @@ def load(folder: str | Path, with_state: bool = True) -> Checkpoint:
         raise CheckpointError(f"{state_path}: missing (the weights need it to resume)") from None
     except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError) as exc:
         raise CheckpointError(f"{state_path}: corrupt ({exc})") from None
-    if not isinstance(state, dict) or state.get("token") != weights.get("state_token"):
+    if not isinstance(state, dict) or state.get("token") != raw.get("state_token"):
         raise CheckpointError(
             f"{state_path}: not the state written with {weights_path} (an interrupted save?)"
         )
-    return Checkpoint(weights, state)
+    if raw["format"] == 1 and body.kind == "train":  # format 1 kept the Trainer's state at the top
+        state = {"state": {k: v for k, v in state.items() if k not in ("format", "token")}}
+    return Checkpoint(body, state)
+
+
+def _body(raw: dict[str, Any], where: Path) -> Body:
+    """The Body of a checkpoint.pt of format 2, or of either format 1 schema."""
+    if raw["format"] == 1:
+        if "kind" not in raw and "learner_steps" in raw:  # the Trainer's format 1
+            raw = {
+                **raw,
+                "kind": "train",
+                "preset": None,
+                "counters": {**raw["counters"], "policy_version": raw["policy_version"]},
+            }
+        raw = {**raw, "rng": raw.get("torch_rng")}
+    names = [f.name for f in dataclasses.fields(Body)]
+    missing = [name for name in names if name not in raw]
+    if missing or raw.get("kind") not in KINDS:
+        schema = "format 1 (Trainer or learner)" if raw["format"] == 1 else f"format {FORMAT}"
+        raise CheckpointError(
+            f"{where}: not a checkpoint of the {schema} schema {{{', '.join(names)}}}: "
+            f"kind {raw.get('kind')!r}, missing {missing}"
+        )
+    counters = raw["counters"]
+    if not isinstance(counters, dict) or not {"train_steps", "samples", "policy_version"} <= set(counters):
+        raise CheckpointError(f"{where}: its counters lack train_steps, samples or policy_version")
+    return Body(**{name: raw[name] for name in names})

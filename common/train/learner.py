@@ -1,52 +1,169 @@
-"""The learner step: AdamW over InstructioNet with clipping and the lr cut, one batch at a time."""
+"""The one learner core: AdamW steps on wire batches, versions counted as publications, one checkpoint.
+
+The learner service and the one-process Trainer both train through `LearnerCore`. Versions: the first
+publication of a fresh folder is version 0 (the initial weights); each later one is the next integer,
+and a version names one set of weights. Before weights go out under a version, that version is written
+durably to `folder/published.json`, so a learner killed at any moment and restarted on the same folder
+never reuses a version that may have been seen: it resumes from its checkpoint, and its next
+publication is the next version after the highest it ever published, then it counts up from there.
+"""
 
 from __future__ import annotations
 
+import json
+import uuid
 from contextlib import nullcontext
+from pathlib import Path
+from typing import Any
 
 import torch
 
-from common.policy.batch import PolicyBatch
+from common.errors import InstructioNetError, PolicyError, WireError
+from common.policy.batch import collate
 from common.policy.losses import compute_loss
 from common.policy.network import InstructioNet
+from common.policy.weights import to_weights
+from common.train import checkpoint
+from common.train.checkpoint import write_atomic
 from common.train.config import TrainConfig
+from common.train.model import policy_config_for
+from common.wire.messages import SampleBatch, Weights
+
+PUBLISHED = "published.json"
+"""The folder's record of the highest policy version ever published (written before each publication)."""
 
 
-class Learner:
-    """Owns the optimiser; `step` trains on one batch and returns what a trainer logs.
+class LearnerError(InstructioNetError, ValueError):
+    """A learner that cannot start as asked: an unusable device or bad settings."""
 
-    Weight decay applies to matrices only (not to biases, norms, embeddings of one row or positions:
-    decaying those only fights the data). On CUDA the forward and backward run in bfloat16 autocast.
+
+def resolve_device(device: str) -> torch.device:
+    """The torch device of "auto" (CUDA if there is one, else CPU), "cpu" or "cuda".
+
+    Raises:
+        LearnerError: another name, or "cuda" on a machine without CUDA.
+    """
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device not in ("cpu", "cuda"):
+        raise LearnerError(f"device must be auto, cpu or cuda, got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise LearnerError("device cuda: no CUDA device is available here (use auto or cpu)")
+    return torch.device(device)
+
+
+def adamw(model: InstructioNet, config: TrainConfig) -> torch.optim.AdamW:
+    """The paper's AdamW; weight decay on matrices only.
+
+    Biases, norms, one-row embeddings and positions are not decayed: decaying those only fights the data.
+    """
+    decay: list[torch.nn.Parameter] = []
+    other: list[torch.nn.Parameter] = []
+    for name, parameter in model.named_parameters():
+        (decay if parameter.ndim >= 2 and "positions" not in name else other).append(parameter)
+    return torch.optim.AdamW(
+        [{"params": decay, "weight_decay": config.weight_decay}, {"params": other, "weight_decay": 0.0}],
+        lr=config.lr,
+        betas=config.betas,
+    )
+
+
+class LearnerCore:
+    """A run's policy, its optimiser, and the counters, versions and checkpoint that survive restarts.
+
+    Use: `step(batch)` per SampleBatch; `publish()` when new weights should go out (the service: when
+    `should_publish`; the Trainer: after each epoch's training); `save(extra)` to checkpoint, where
+    `extra` is what else the caller must restore (the Trainer's replay, pool and generators).
 
     Args:
-        model: the network, on `device`.
-        config: optimiser settings (lr, betas, weight_decay, grad_clip, lr cut).
-        device: where the batches and the model live.
+        config: the run (policy, optimiser, dataset).
+        folder: the checkpoint's and the published-version record's folder; a checkpoint of the same
+            kind and config there is resumed.
+        kind: "learner" (the service) or "train" (the one-process Trainer): a folder holds one kind.
+        preset: the preset's name, recorded in the checkpoint (None: a config of no preset).
+        device: "auto", "cpu" or "cuda" (bfloat16 autocast on CUDA).
+        publish_every: train steps between publications when the caller goes by `should_publish` (K).
+        checkpoint_every: train steps between checkpoints when it goes by `should_checkpoint` (N).
+        name: this learner's name; its run id is `name-<8 hex digits>`, new per process start.
+
+    Raises:
+        LearnerError, CheckpointError: bad settings, or a folder holding another kind's, another
+            config's or a corrupt checkpoint.
     """
 
-    def __init__(self, model: InstructioNet, config: TrainConfig, device: torch.device | str = "cpu") -> None:
-        self.model = model
+    def __init__(
+        self,
+        config: TrainConfig,
+        folder: str | Path,
+        *,
+        kind: str = "learner",
+        preset: str | None = None,
+        device: str = "auto",
+        publish_every: int = 50,
+        checkpoint_every: int = 200,
+        name: str = "learner",
+    ) -> None:
+        for flag, value in (("publish_every", publish_every), ("checkpoint_every", checkpoint_every)):
+            if value < 1:
+                raise LearnerError(f"{flag} must be >= 1, got {value}")
+        if kind not in checkpoint.KINDS:
+            raise LearnerError(f"kind must be one of {checkpoint.KINDS}, got {kind!r}")
         self.config = config
-        self.device = torch.device(device)
-        decay: list[torch.nn.Parameter] = []
-        other: list[torch.nn.Parameter] = []
-        for name, parameter in model.named_parameters():
-            (decay if parameter.ndim >= 2 and "positions" not in name else other).append(parameter)
-        self.optimizer = torch.optim.AdamW(
-            [{"params": decay, "weight_decay": config.weight_decay}, {"params": other, "weight_decay": 0.0}],
-            lr=config.lr,
-            betas=config.betas,
-        )
-        self.steps = 0
+        self.folder = Path(folder)
+        self.kind = kind
+        self.preset = preset
+        self.device = resolve_device(device)
+        self.publish_every = publish_every
+        self.checkpoint_every = checkpoint_every
+        self.learner_run_id = f"{name}-{uuid.uuid4().hex[:8]}"
+        torch.manual_seed(config.seed)
+        self.policy_config = policy_config_for(config)
+        self.model = InstructioNet(self.policy_config).to(self.device)
+        self.optimizer = adamw(self.model, config)
+        self.train_steps = 0
+        self.samples = 0
+        self.policy_version = 0
+        """The newest version published (or, before this process's first publication, to publish)."""
+        self.restored: dict[str, Any] | None = None
+        """The checkpoint this core resumed from (its counters and plain state), or None."""
+        if (self.folder / checkpoint.WEIGHTS).exists():
+            self._restore()
+        restored_version = self.policy_version
+        self._published_before = self.folder.joinpath(PUBLISHED).exists()
+        self.policy_version = max(self.policy_version, self._published_record())
+        self.published_ahead = self.policy_version > restored_version
+        """A version beyond the checkpoint's went out before a restart: the weights it names are lost."""
+        self._published_step: int | None = None
+        self._saved_step = self.train_steps
+
+    @property
+    def resumed(self) -> bool:
+        """Whether a checkpoint in `folder` was restored."""
+        return self.restored is not None
+
+    # -- training --------------------------------------------------------------------------------
 
     def lr_at(self, frames: int) -> float:
         """The paper's schedule: constant, cut once after `lr_cut_frames` env steps."""
         cut = self.config.lr_cut_frames
         return self.config.lr_after_cut if cut is not None and frames >= cut else self.config.lr
 
-    def step(self, batch: PolicyBatch, frames: int) -> dict[str, float]:
-        """One AdamW step on `batch` at `frames` env steps into the run; loss, accuracies, grad norm, lr."""
-        lr = self.lr_at(frames)
+    def step(self, batch: SampleBatch) -> dict[str, float]:
+        """One AdamW step on the batch's transitions at `batch.inserted_total` env steps into the run.
+
+        Returns the loss, per-head losses and accuracies, grad norm, lr and `policy_lag_versions`.
+
+        Raises:
+            WireError: ("bad_field") a batch that cannot be trained on: empty, an image that does not
+                decompress, a label outside the policy's heads. Nothing was trained or counted.
+        """
+        if not batch.transitions:
+            raise WireError("bad_field", "an empty sample batch")
+        try:
+            policy_batch = collate(batch.transitions, batch.instructions, self.policy_config, self.device)
+        except PolicyError as exc:  # collate names the bad row
+            raise WireError("bad_field", f"a sample batch cannot be trained on: {exc}") from None
+        lr = self.lr_at(batch.inserted_total)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         self.model.train()
@@ -54,10 +171,109 @@ class Learner:
             torch.autocast("cuda", dtype=torch.bfloat16) if self.device.type == "cuda" else nullcontext()
         )
         with autocast:
-            out = compute_loss(self.model, batch.to(self.device))
+            out = compute_loss(self.model, policy_batch)
         self.optimizer.zero_grad(set_to_none=True)
         out.total.backward()
         norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
         self.optimizer.step()
-        self.steps += 1
-        return {**out.metrics(), "grad_norm": float(norm), "lr": lr}
+        self.train_steps += 1
+        self.samples += len(batch.transitions)
+        acted = sum(t.policy_version for t in batch.transitions) / len(batch.transitions)
+        return {
+            **out.metrics(),
+            "grad_norm": float(norm),
+            "lr": lr,
+            "policy_lag_versions": self.policy_version - acted,
+        }
+
+    # -- publishing and checkpoints --------------------------------------------------------------
+
+    @property
+    def should_publish(self) -> bool:
+        """Nothing published yet by this process, or a multiple of publish_every steps reached since."""
+        if self._published_step is None:
+            return True
+        return self.train_steps % self.publish_every == 0 and self.train_steps != self._published_step
+
+    def publish(self) -> int:
+        """The version the current weights go out under (0 only for a fresh folder's first publication).
+
+        The version is on disk before this returns, so a restart can never publish it again.
+        """
+        if self._published_step is not None or self._published_before:
+            self.policy_version += 1
+        self._published_step = self.train_steps
+        record = {"policy_version": self.policy_version, "learner_run_id": self.learner_run_id}
+        self.folder.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.folder / PUBLISHED, json.dumps(record).encode())
+        return self.policy_version
+
+    def weights(self) -> Weights:
+        """The current weights, under the newest version, as they travel."""
+        return to_weights(self.model, self.learner_run_id, self.policy_version)
+
+    @property
+    def should_checkpoint(self) -> bool:
+        """A multiple of checkpoint_every steps reached and not saved yet."""
+        return self.train_steps % self.checkpoint_every == 0 and self.train_steps != self._saved_step
+
+    def save(self, counters: dict[str, int] | None = None, state: dict[str, Any] | None = None) -> None:
+        """Write the checkpoint atomically: the model, optimiser, counters and torch RNG.
+
+        Args:
+            counters: the caller's counters besides train_steps, samples and policy_version.
+            state: the caller's plain state (msgpack-able), given back in `restored["state"]`.
+        """
+        body = checkpoint.Body(
+            kind=self.kind,
+            preset=self.preset,
+            train_config=self.config.as_dict(),
+            policy_config=self.policy_config.as_dict(),
+            model=self.model.state_dict(),
+            optimizer=self.optimizer.state_dict(),
+            counters={
+                **(counters or {}),
+                "train_steps": self.train_steps,
+                "samples": self.samples,
+                "policy_version": self.policy_version,
+            },
+            rng=torch.get_rng_state(),
+        )
+        checkpoint.save(self.folder, body, {"learner_run_id": self.learner_run_id, "state": state or {}})
+        self._saved_step = self.train_steps
+
+    def _restore(self) -> None:
+        found = checkpoint.load(self.folder)
+        body = found.body
+        where = self.folder / checkpoint.WEIGHTS
+        if body.kind != self.kind:
+            raise checkpoint.CheckpointError(
+                f"{where}: not a {self.kind} checkpoint (a {body.kind} one); "
+                f"give the {self.kind} its own folder"
+            )
+        if body.train_config != self.config.as_dict():
+            raise checkpoint.CheckpointError(
+                f"{where}: a checkpoint of another training config (preset {body.preset!r}, not "
+                f"{self.preset!r} as asked); use another --dir or --out to start afresh"
+            )
+        self.model.load_state_dict(body.model)
+        self.optimizer.load_state_dict(body.optimizer)
+        self.train_steps = int(body.counters["train_steps"])
+        self.samples = int(body.counters["samples"])
+        self.policy_version = int(body.counters["policy_version"])
+        torch.set_rng_state(body.rng)
+        state = found.state or {}
+        self.restored = {"counters": dict(body.counters), "state": state.get("state", {})}
+
+    def _published_record(self) -> int:
+        """The highest version the folder records as published (0 when none was)."""
+        path = self.folder / PUBLISHED
+        if not path.exists():
+            return 0
+        try:
+            version = json.loads(path.read_text())["policy_version"]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise checkpoint.CheckpointError(f"{path}: not a published-version record ({exc})") from None
+        if not isinstance(version, int) or isinstance(version, bool) or version < 0:
+            raise checkpoint.CheckpointError(f"{path}: policy_version {version!r} is not an integer >= 0")
+        return version

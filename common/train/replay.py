@@ -1,6 +1,7 @@
 """The replay store: a FIFO of expert-labelled transitions in their wire form, sampled uniformly.
 
-One store serves the one-process trainer and the replay service. It holds `common.wire` records:
+One store serves the one-process trainer and the replay service, and imports nothing of the simulator
+(the replay service's process stays free of it). It holds `common.wire` records:
 each Transition keeps the zstd-compressed image, the phase, the selective-modification colours, the
 expert's label with bit-packed masks, and a digest naming its instruction image. Instruction images
 are stored once per episode: the top of the stack is one of the few images pushed in that episode (or
@@ -16,10 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from common.expert.state import ExpertLabel
-from common.rollout.episode import Step
 from common.wire.codec import decode, encode
-from common.wire.convert import training_pair, transition_from_step
 from common.wire.messages import InstructionImage, SampleBatch, Transition
 
 _Key = tuple[Hashable, int, bytes]
@@ -81,10 +79,6 @@ class ReplayStore:
         self._size = min(self._size + 1, self.capacity)
         self.inserted += 1
 
-    def add(self, step: Step, source: Hashable = "") -> None:
-        """Store a labelled rollout step (the one-process trainer's way in)."""
-        self.insert(*transition_from_step(step), source=source)
-
     def sample(self, count: int, rng: np.random.Generator) -> SampleBatch:
         """`count` transitions drawn uniformly with replacement, with the instruction images they need."""
         if self._size == 0:
@@ -97,12 +91,6 @@ class ReplayStore:
                 # Digests are of the content, so two actors' equal (episode, digest) are the same image.
                 images.setdefault((t.episode_id, t.instruction), image)
         return SampleBatch(tuple(t for _, t in drawn), tuple(images.values()), self._size, self.inserted)
-
-    def sample_pairs(self, count: int, rng: np.random.Generator) -> list[tuple[dict[str, Any], ExpertLabel]]:
-        """`sample` as (observation dict, ExpertLabel) pairs, what `common.policy.batch.collate` takes."""
-        batch = self.sample(count, rng)
-        images = {(i.episode_id, i.digest): i for i in batch.instructions}
-        return [training_pair(t, images) for t in batch.transitions]
 
     def state(self) -> dict[str, Any]:
         """Plain data (bytes, ints, lists) that `from_state` rebuilds the store from, oldest first."""

@@ -3,7 +3,7 @@
 Layout (docs/wire.md): a msgpack map {"type": class name, "version": SCHEMA_VERSION, "body": {field:
 value}}; nested messages are maps of their fields; tuples are arrays; numpy arrays are ext type
 ARRAY_EXT, whose data is a msgpack array [dtype str, shape, raw little-endian C-order bytes]. Images are
-compressed by the sender (zstd, `common.wire.convert`), so this codec never recompresses bytes.
+compressed by the sender (zstd, `common.wire.images`), so this codec never recompresses bytes.
 """
 
 from __future__ import annotations

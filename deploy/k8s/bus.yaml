@@ -1,4 +1,4 @@
-# Where every service finds the bus, read as environment variables (common/cli/args.py): the router's
+# Where every service finds the bus, read as environment variables (cli/args.py): the router's
 # Service below. For the secured bus (deploy/README.md) set INET_CONNECT to tls/router:7447 and
 # INET_BUS_CONFIG to /etc/instructionet/zenoh/client-mtls.json5, and create the inet-zenoh ConfigMap and
 # the inet-tls-<role> Secrets that every pod mounts when they exist.

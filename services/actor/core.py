@@ -8,11 +8,11 @@ from dataclasses import dataclass
 import torch
 
 from common.policy.act import LearnedPolicy
+from common.policy.weights import load_into, policy_config, to_model
 from common.rollout.episode import Step
 from common.rollout.policy import ExpertPolicy, Mixture
 from common.rollout.pool import EnvPool
 from common.wire.messages import TransitionBatch, Weights
-from common.wire.weights import load_into, policy_config, to_model
 from services.actor.outbox import Outbox
 
 

@@ -2,103 +2,73 @@
 
 from __future__ import annotations
 
-import threading
+import secrets
 import time
 import uuid
-from pathlib import Path
 
 import torch
 
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.pool import EnvPool
-from common.telemetry.metrics import serve
-from common.train.config import TrainConfig
-from common.wire.metered import MeteredBus
-from common.wire.zenoh_bus import ZenohBus
+from common.train.config import train_preset
+from services.actor.config import ActorConfig
 from services.actor.core import ActorCore
 from services.actor.metrics import ActorMetrics
-from services.actor.outbox import MAX_PENDING, Outbox
+from services.actor.outbox import Outbox
 from services.actor.service import ActorService
-from services.signals import stop_on_signals
+from services.host import Host
 
 
-def _report(
-    stop: threading.Event, core: ActorCore, service: ActorService, actor_run_id: str, every: float
-) -> None:
-    last = 0
-    while not stop.wait(every):
-        steps = core.steps
-        print(
-            f"actor {actor_run_id}: {steps} steps ({(steps - last) / every:.1f}/s), "
-            f"{core.episodes} episodes, {core.outbox.next_seq} batches sent, {len(core.outbox)} unacked, "
-            f"{core.outbox.resends} resends, policy version {core.policy_version}, "
-            f"rejected {dict(service.rejected)}",
-            flush=True,
-        )
-        last = steps
-
-
-def run(
-    *,
-    connect: list[str],
-    bus_config: Path | None,
-    run_name: str,
-    config: TrainConfig,
-    envs: int,
-    alpha: float,
-    unit: str,
-    batch_size: int,
-    max_pending: int = MAX_PENDING,
-    name: str,
-    seed: int,
-    device: str = "cpu",
-    threads: int = 1,
-    status_every: float = 10.0,
-    metrics_port: int = 0,
-    metrics_addr: str = "127.0.0.1",
-) -> None:
+def run(config: ActorConfig) -> None:
     """Act until SIGINT or SIGTERM; each start is a new actor run (its batches are numbered afresh)."""
-    torch.set_num_threads(threads)
-    actor_run_id = f"{name}-{uuid.uuid4().hex[:8]}"
+    torch.set_num_threads(config.threads)
+    train = train_preset(config.preset)
+    envs = train.envs if config.envs is None else config.envs
+    alpha = train.alpha if config.alpha is None else config.alpha
+    seed = secrets.randbelow(2**31) if config.seed is None else config.seed
+    run_name, unit = config.bus.run, config.mixture
+    actor_run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     pool = EnvPool(
-        [BreakAndMakeEnv(dataset=config.dataset, split="train", **config.env) for _ in range(envs)], seed=seed
+        [BreakAndMakeEnv(dataset=train.dataset, split="train", **train.env) for _ in range(envs)], seed=seed
     )
-    outbox = Outbox(actor_run_id, max_pending=max_pending)
-    core = ActorCore(pool, outbox, alpha=alpha, unit=unit, batch_size=batch_size, device=device)
-    metrics = ActorMetrics()
-    serve(metrics.registry, metrics_port, metrics_addr)
-    bus = MeteredBus(ZenohBus(connect=connect, config_file=bus_config), metrics.registry)
-    stop, restore_signals = stop_on_signals()
-    service: ActorService | None = None
     try:
-        service = ActorService(bus, run_name, core, metrics=metrics)
-        print(
-            f"actor {actor_run_id}: run {run_name!r}, {config.dataset}, {envs} envs, "
-            f"alpha {alpha} per {unit}, "
-            f"seed {seed}, policy version {core.policy_version}, connected to {', '.join(connect)}"
-            + (f", metrics on http://{metrics_addr}:{metrics_port}/metrics" if metrics_port else ""),
-            flush=True,
+        outbox = Outbox(actor_run_id, max_pending=config.max_pending)
+        core = ActorCore(
+            pool, outbox, alpha=alpha, unit=unit, batch_size=config.batch_size, device=config.device
         )
-        started = time.monotonic()
-        # The envs' EGL contexts belong to this thread, so it steps; a side thread prints the status.
-        reporter = threading.Thread(
-            target=_report,
-            args=(stop, core, service, actor_run_id, status_every),
-            name="actor-status",
-            daemon=True,
-        )
-        reporter.start()
-        service.run_until(stop)
-        seconds = time.monotonic() - started
+        metrics = ActorMetrics()
+        with Host(config.bus, config.service, metrics.registry) as host:
+            service = host.closing(ActorService(host.bus, run_name, core, metrics=metrics))
+            print(
+                f"actor {actor_run_id}: run {run_name!r}, {train.dataset}, {envs} envs, "
+                f"alpha {alpha} per {unit}, "
+                f"seed {seed}, policy version {core.policy_version}, {host.connected}",
+                flush=True,
+            )
+            started = time.monotonic()
+            last = [0]
+
+            def status() -> str:
+                steps, every = core.steps, config.service.status_every
+                line = (
+                    f"actor {actor_run_id}: {steps} steps ({(steps - last[0]) / every:.1f}/s), "
+                    f"{core.episodes} episodes, {core.outbox.next_seq} batches sent, "
+                    f"{len(core.outbox)} unacked, "
+                    f"{core.outbox.resends} resends, policy version {core.policy_version}, "
+                    f"rejected {dict(service.rejected)}"
+                )
+                last[0] = steps
+                return line
+
+            # The envs' EGL contexts belong to this thread, so it steps; a side thread prints the status.
+            host.reporter(status, name="actor-status")
+            service.run_until(host.stop)
+            seconds = time.monotonic() - started
         print(
             f"actor {actor_run_id}: stopped after {core.steps} steps in {seconds:.0f} s, "
             f"{len(core.outbox)} batches left unacknowledged",
             flush=True,
         )
     finally:
-        restore_signals()
-        if service is not None:
-            service.close()
-        bus.close()
         for env in pool.envs:
             env.close()

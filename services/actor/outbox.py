@@ -6,7 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from common.rollout.episode import Step
-from common.wire.convert import batch_from_steps
+from common.train.transitions import batch_from_steps
 from common.wire.messages import Ack, TransitionBatch
 
 

@@ -6,17 +6,17 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter
 
 from common.errors import WireError
+from common.policy.weights import WEIGHTS_MAX_BYTES
 from common.rollout.episode import Step
 from common.wire import topics
 from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
 from common.wire.messages import Ack, Weights
-from common.wire.weights import WEIGHTS_MAX_BYTES
 from services.actor.core import ActorCore
 from services.actor.metrics import ActorMetrics
+from services.host import Rejections
 
 log = logging.getLogger(__name__)
 
@@ -58,7 +58,7 @@ class ActorService:
         self.metrics = metrics or ActorMetrics()
         self.wait = wait
         self.max_bytes = max_bytes
-        self.rejected: Counter[str] = Counter()
+        self.rejected = Rejections(self.metrics.rejected, log)
         """Messages refused, by reason (the codec's bounded reasons)."""
         self._acks: queue.SimpleQueue[Ack] = queue.SimpleQueue()
         self._weights: Weights | None = None
@@ -77,22 +77,17 @@ class ActorService:
             log.info("no weights from a learner yet: the expert acts until the first version arrives")
         self._apply()
 
-    def _reject(self, key: str, exc: WireError) -> None:
-        self.rejected[exc.reason] += 1
-        self.metrics.rejected.labels(exc.reason).inc()
-        log.warning("rejected a message on %s: %s", key, exc)
-
     def _on_ack(self, key: str, payload: bytes) -> None:
         try:
             self._acks.put(decode(payload, Ack))
         except WireError as exc:
-            self._reject(key, exc)
+            self.rejected.refuse(key, exc)
 
     def _on_weights(self, key: str, payload: bytes) -> None:
         try:
             weights = decode(payload, Weights, max_bytes=self.max_bytes)
         except WireError as exc:
-            self._reject(key, exc)
+            self.rejected.refuse(key, exc)
             return
         with self._weights_lock:  # the newest version wins; the stepping thread takes it
             if self._weights is None or weights.policy_version > self._weights.policy_version:
@@ -113,7 +108,7 @@ class ActorService:
             try:
                 loaded = self.core.load_weights(weights)
             except WireError as exc:
-                self._reject(topics.weights(self.run), exc)
+                self.rejected.refuse(topics.weights(self.run), exc)
                 return
             if loaded:
                 self.metrics.weights_loaded.inc()

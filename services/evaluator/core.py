@@ -17,13 +17,13 @@ import torch
 from common.errors import InstructioNetError
 from common.policy.act import LearnedPolicy
 from common.policy.network import InstructioNet
+from common.policy.weights import load_into, policy_config, to_model
 from common.render.protocol import SceneRenderer
 from common.rollout.episode import Step
 from common.telemetry.mcap_writer import EpisodeLogWriter, remove_abandoned
 from common.train.config import TrainConfig
 from common.train.evaluate import evaluate, table
 from common.wire.messages import EvalReport, Weights
-from common.wire.weights import load_into, policy_config, to_model
 
 log = logging.getLogger(__name__)
 

@@ -5,18 +5,18 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable
 from typing import Protocol
 
 from common.errors import WireError
+from common.policy.weights import WEIGHTS_MAX_BYTES
 from common.wire import topics
 from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
 from common.wire.messages import EvalReport, Weights
-from common.wire.weights import WEIGHTS_MAX_BYTES
 from services.evaluator.core import EvaluationCancelled
 from services.evaluator.metrics import EvaluatorMetrics
+from services.host import Rejections
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +75,7 @@ class EvaluatorService:
         self.metrics = metrics or EvaluatorMetrics()
         self.weights_timeout = weights_timeout
         self.max_bytes = max_bytes
-        self.rejected: Counter[str] = Counter()
+        self.rejected = Rejections(self.metrics.rejected, log)
         """Messages refused, by reason (the codec's bounded reasons)."""
         self.evaluations = 0
         self.failures = 0
@@ -100,16 +100,11 @@ class EvaluatorService:
         pending = self._pending
         return None if pending is None else pending.policy_version
 
-    def _reject(self, key: str, exc: WireError) -> None:
-        self.rejected[exc.reason] += 1
-        self.metrics.rejected.labels(exc.reason).inc()
-        log.warning("rejected a message on %s: %s", key, exc)
-
     def _on_weights(self, key: str, payload: bytes) -> None:
         try:
             weights = decode(payload, Weights, max_bytes=self.max_bytes)
         except WireError as exc:
-            self._reject(key, exc)
+            self.rejected.refuse(key, exc)
             return
         version = weights.policy_version
         with self._wake:
@@ -161,7 +156,7 @@ class EvaluatorService:
         try:
             report = self.core.evaluate(weights, stop=self._closing.is_set)
         except WireError as exc:  # weights that decode but build no model
-            self._reject(topics.weights(self.run), exc)
+            self.rejected.refuse(topics.weights(self.run), exc)
             return
         except EvaluationCancelled as exc:
             log.info("evaluation of policy version %d %s", version, exc)

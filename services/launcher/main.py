@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import IO
 
 from common.errors import InstructioNetError
+from services.config import to_argv
 from services.launcher.plan import HOST, Process, UpConfig, plan
 from services.launcher.progress import Progress, scrape
 from services.signals import stop_on_signals
@@ -69,7 +70,7 @@ class Launcher:
         log = open(process.log, "ab")  # noqa: SIM115 - kept open for the child's life, closed in stop()
         self._logs.append(log)
         self.running[process.name] = subprocess.Popen(
-            [sys.executable, "-m", "common.cli", *process.args],
+            [sys.executable, "-m", "cli", *to_argv(process.config)],
             stdout=log,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -130,8 +131,9 @@ class Launcher:
     def stop(self, grace: float = 30.0) -> int:
         """SIGTERM the services in STOP_ORDER, each waited for (then killed); 1 if one did not exit 0."""
         status = 0
+        roles = {p.name: p.role for p in self.processes}
         for role in STOP_ORDER:
-            group = [(n, p) for n, p in self.running.items() if n.rstrip("0123456789") == role]
+            group = [(n, p) for n, p in self.running.items() if roles[n] == role]
             for _, process in group:
                 if process.poll() is None:
                     process.send_signal(signal.SIGTERM)

@@ -1,65 +1,48 @@
-"""What `instructionet up` starts: one command line per service, its log file and metrics port (pure)."""
+"""What `instructionet up` starts: one service config per process, its log file and metrics port (pure)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TypeVar
 
 from common.train.config import train_preset
+from services.actor.config import ActorConfig
+from services.config import BusConfig, ServiceConfig
+from services.evaluator.config import EvaluatorConfig
+from services.launcher.config import UpConfig
+from services.learner.config import LearnerConfig
+from services.replay.config import ReplayConfig
+from services.router.config import RouterConfig
+
+__all__ = ["HOST", "Process", "ServiceConfigs", "UpConfig", "plan"]
 
 HOST = "127.0.0.1"
 
+ServiceConfigs = RouterConfig | ReplayConfig | LearnerConfig | EvaluatorConfig | ActorConfig
+"""What one planned process runs (`services.config.to_argv` gives its command line)."""
 
-@dataclass(frozen=True)
-class UpConfig:
-    """The embedded default on one machine.
-
-    Attributes:
-        preset: the training preset (common/train/config.py) every service reads.
-        actors: actor processes.
-        out: the run directory: logs/, replay/, learner/, eval/, ports.json.
-        run: the bus key prefix.
-        router_port: where the router listens on 127.0.0.1.
-        metrics_base: replay's metrics port; the learner, evaluator and actors take the next ones.
-        envs: env copies per actor (default: the preset's).
-        alpha: the expert's share of acting (default: the preset's).
-        samples_per_insert: the replay's rate limit (default: the preset's; 0 turns it off).
-        min_size: transitions in the replay before the learner's first sample.
-        publish_every: learner steps between weight versions.
-        eval_every: versions between evaluations.
-        eval_episodes: test episodes per evaluation.
-        device: the learner's device ("auto": CUDA when there is one).
-        seed: actor i acts with seed `seed + i`.
-        extra: more arguments per service name ("learner", "actor", ...), for experiments.
-    """
-
-    preset: str = "rc2-cpu"
-    actors: int = 1
-    out: Path = Path("runs/up")
-    run: str = "up"
-    router_port: int = 7447
-    metrics_base: int = 9102
-    envs: int | None = None
-    alpha: float | None = None
-    samples_per_insert: float | None = None
-    min_size: int = 1024
-    publish_every: int = 50
-    eval_every: int = 1
-    eval_episodes: int = 5
-    device: str = "auto"
-    seed: int = 0
-    extra: dict[str, list[str]] = field(default_factory=dict)
+_S = TypeVar("_S", RouterConfig, ReplayConfig, LearnerConfig, EvaluatorConfig, ActorConfig)
 
 
 @dataclass(frozen=True)
 class Process:
-    """One service to start: its name, `instructionet` arguments, log file and metrics port (0: none)."""
+    """One service to start: its name, config and log file."""
 
     name: str
-    args: list[str]
+    config: ServiceConfigs
     log: Path
-    metrics_port: int
+
+    @property
+    def role(self) -> str:
+        """The service it runs: its command (actor0 and actor1 are both "actor")."""
+        return self.config.command
+
+    @property
+    def metrics_port(self) -> int:
+        """Where it serves /metrics (0: nowhere; the router has none)."""
+        return 0 if isinstance(self.config, RouterConfig) else self.config.service.metrics_port
 
     @property
     def metrics_url(self) -> str | None:
@@ -70,60 +53,72 @@ class Process:
 def plan(config: UpConfig) -> list[Process]:
     """The router first, then the replay, the learner, the evaluator and the actors, in start order.
 
-    The replay's rate limit follows the preset unless overridden; its tolerance covers a few batches
-    of both sides, so neither stalls on every call.
+    Every service gets the services' defaults but for its bus (the router on 127.0.0.1), its folder
+    under `out`, its metrics port (consecutive from `metrics_base`) and what `config` sets; then the
+    fields `config.extra` replaces. The replay's rate limit follows the preset unless overridden; its
+    tolerance covers a few batches of both sides, so neither stalls on every call.
     """
     preset = train_preset(config.preset)  # an unknown preset fails here, before anything starts
     if config.actors < 1:
         raise ValueError(f"need at least one actor, got {config.actors}")
     out, logs = config.out, config.out / "logs"
     endpoint = f"tcp/{HOST}:{config.router_port}"
-    bus = ["--connect", endpoint, "--run", config.run]
-    ratio = preset.samples_per_insert if config.samples_per_insert is None else config.samples_per_insert
-    actor_batch = 64
-    replay = [
-        "replay", *bus, "--dir", str(out / "replay"), "--capacity", str(preset.replay_size),
-        "--min-size", str(config.min_size), "--status-every", "10",
-    ]  # fmt: skip
-    if ratio > 0:
-        tolerance = math.ceil(4 * max(ratio * actor_batch, preset.batch_size))
-        replay += ["--samples-per-insert", f"{ratio:g}", "--tolerance", str(tolerance)]
-    learner = [
-        "learner", *bus, "--preset", config.preset, "--dir", str(out / "learner"),
-        "--device", config.device, "--publish-every", str(config.publish_every), "--status-every", "10",
-    ]  # fmt: skip
-    evaluator = [
-        "evaluator", *bus, "--preset", config.preset, "--dir", str(out / "eval"),
-        "--episodes", str(config.eval_episodes), "--every", str(config.eval_every), "--status-every", "10",
-        "--threads", "1",
-    ]  # fmt: skip
-    port = iter(range(config.metrics_base, config.metrics_base + 3 + config.actors))
-    found = [
-        Process("router", ["router", "--listen", endpoint], logs / "router.log", 0),
-        Process("replay", replay, logs / "replay.log", next(port)),
-        Process("learner", learner, logs / "learner.log", next(port)),
-        Process("evaluator", evaluator, logs / "evaluator.log", next(port)),
+    bus = BusConfig(connect=(endpoint,), run=config.run)
+
+    def service(index: int) -> ServiceConfig:  # replay 0, learner 1, evaluator 2, actor i 3 + i
+        return ServiceConfig(metrics_port=config.metrics_base + index)
+
+    def extra(role: str, service_config: _S) -> _S:
+        return replace(service_config, **config.extra.get(role, {}))
+
+    actors = [
+        extra(
+            "actor",
+            ActorConfig(
+                bus=bus,
+                preset=config.preset,
+                envs=config.envs,
+                alpha=config.alpha,
+                name=f"actor{i}",
+                seed=config.seed + i,
+                service=service(3 + i),
+            ),
+        )
+        for i in range(config.actors)
     ]
-    for i in range(config.actors):
-        args = [
-            "actor", *bus, "--preset", config.preset, "--name", f"actor{i}", "--seed", str(config.seed + i),
-            "--batch-size", str(actor_batch), "--status-every", "10",
-        ]  # fmt: skip
-        if config.envs is not None:
-            args += ["--envs", str(config.envs)]
-        if config.alpha is not None:
-            args += ["--alpha", f"{config.alpha:g}"]
-        found.append(Process(f"actor{i}", args, logs / f"actor{i}.log", next(port)))
+    ratio = preset.samples_per_insert if config.samples_per_insert is None else config.samples_per_insert
+    actor_batch = max(actor.batch_size for actor in actors)
+    replay = ReplayConfig(
+        bus=bus,
+        folder=out / "replay",
+        capacity=preset.replay_size,
+        samples_per_insert=ratio if ratio > 0 else None,
+        min_size=config.min_size,
+        tolerance=math.ceil(4 * max(ratio * actor_batch, preset.batch_size))
+        if ratio > 0
+        else ReplayConfig.tolerance,
+        service=service(0),
+    )
+    learner = LearnerConfig(
+        bus=bus,
+        folder=out / "learner",
+        preset=config.preset,
+        device=config.device,
+        publish_every=config.publish_every,
+        service=service(1),
+    )
+    evaluator = EvaluatorConfig(
+        bus=bus,
+        folder=out / "eval",
+        preset=config.preset,
+        episodes=config.eval_episodes,
+        every=config.eval_every,
+        service=service(2),
+    )
     return [
-        Process(
-            p.name,
-            [
-                *p.args,
-                *(["--metrics-port", str(p.metrics_port)] if p.metrics_port else []),
-                *config.extra.get(p.name.rstrip("0123456789"), []),
-            ],
-            p.log,
-            p.metrics_port,
-        )  # fmt: skip
-        for p in found
+        Process("router", extra("router", RouterConfig(listen=(endpoint,))), logs / "router.log"),
+        Process("replay", extra("replay", replay), logs / "replay.log"),
+        Process("learner", extra("learner", learner), logs / "learner.log"),
+        Process("evaluator", extra("evaluator", evaluator), logs / "evaluator.log"),
+        *(Process(actor.name, actor, logs / f"{actor.name}.log") for actor in actors),
     ]

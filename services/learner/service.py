@@ -5,15 +5,15 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import Counter
 
 from common.errors import WireError
+from common.policy.weights import WEIGHTS_MAX_BYTES
+from common.train.learner import LearnerCore
 from common.wire import topics
 from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
 from common.wire.messages import SampleBatch, SampleRequest, WeightsAnnouncement
-from common.wire.weights import WEIGHTS_MAX_BYTES
-from services.learner.core import LearnerCore
+from services.host import Rejections
 from services.learner.metrics import LOSS_HEADS, LearnerMetrics
 
 log = logging.getLogger(__name__)
@@ -65,7 +65,7 @@ class LearnerService:
         self.backoff = backoff
         self.max_backoff = max_backoff
         self.metrics = metrics or LearnerMetrics()
-        self.rejected: Counter[str] = Counter()
+        self.rejected = Rejections(self.metrics.rejected, log)
         """Replies refused, by reason (bounded: the codec's reasons)."""
         self.idle_rounds = 0
         """Rounds that trained on nothing (no answer, an empty replay, rejected replies)."""
@@ -119,7 +119,7 @@ class LearnerService:
         try:
             figures = self.core.step(batch)
         except WireError as exc:
-            self._reject(exc.reason, exc)
+            self.rejected.record(exc.reason, "rejected a sample reply: %s", exc)
             self.why = f"a sample batch was rejected ({exc.reason})"
             self.idle_rounds += 1
             return False
@@ -138,18 +138,13 @@ class LearnerService:
             try:
                 batch = decode(reply, SampleBatch)
             except WireError as exc:
-                self._reject(exc.reason, exc)
+                self.rejected.record(exc.reason, "rejected a sample reply: %s", exc)
                 self.why = f"a sample reply was rejected ({exc.reason})"
                 continue
             if batch.transitions:
                 return batch
             self.why = "the replay holds no transitions yet"
         return None
-
-    def _reject(self, reason: str, exc: Exception) -> None:
-        self.rejected[reason] += 1
-        self.metrics.rejected.labels(reason).inc()
-        log.warning("rejected a sample reply: %s", exc)
 
     def _blocked(self, seconds: float) -> None:
         self.blocked_seconds += seconds
@@ -158,7 +153,8 @@ class LearnerService:
     # -- weights and metrics ---------------------------------------------------------------------
 
     def _publish(self) -> None:
-        weights = self.core.publish()
+        self.core.publish()
+        weights = self.core.weights()
         data = encode(weights, max_bytes=WEIGHTS_MAX_BYTES)
         self._latest = data  # before the announcement: whoever hears it and asks gets these
         self.bus.publish(topics.weights(self.run), data, reliable=True)

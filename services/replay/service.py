@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import queue
 import threading
-from collections import Counter
 
 import numpy as np
 
@@ -14,6 +13,7 @@ from common.wire import topics
 from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
 from common.wire.messages import SampleRequest, TransitionBatch
+from services.host import Rejections
 from services.replay.core import ReplayCore
 from services.replay.limiter import RateLimitTimeout
 from services.replay.metrics import ReplayMetrics
@@ -59,12 +59,12 @@ class ReplayService:
         self.core = core
         self.sample_timeout = sample_timeout
         self.insert_timeout = insert_timeout
-        self.rejected: Counter[str] = Counter()
-        """Messages refused, by reason (bounded: the codec's reasons, plus "rate_limited")."""
+        self.metrics = metrics or ReplayMetrics()
+        self.rejected = Rejections(self.metrics.rejected, log)
+        """Messages refused, by reason (the codec's reasons, plus "rate_limited" and "overloaded")."""
         self.acked = 0
         self.served = 0
         """Transitions sent to the learner."""
-        self.metrics = metrics or ReplayMetrics()
         self._rng = np.random.default_rng(seed)
         self._waited: dict[str, float] = {}
         # Bus threads only decode and queue: an insert may wait in the rate limiter, and a bus thread
@@ -80,23 +80,21 @@ class ReplayService:
             bus.declare_token(topics.liveliness(run, "replay", name)),
         ]
 
-    def _reject(self, reason: str) -> None:
-        self.rejected[reason] += 1
-        self.metrics.rejected.labels(reason).inc()
-
     def _on_transitions(self, key: str, payload: bytes) -> None:
         try:
             batch = decode(payload, TransitionBatch)
         except WireError as exc:
-            self._reject(exc.reason)
-            log.warning("rejected a message on %s: %s", key, exc)
+            self.rejected.refuse(key, exc)
             return
         try:
             self._queue.put_nowait((batch, payload))  # the payload is journaled as received
         except queue.Full:
-            self._reject("overloaded")
-            log.info(
-                "left batch %s/%d unacknowledged: the insert queue is full", batch.actor_run_id, batch.seq
+            self.rejected.record(
+                "overloaded",
+                "left batch %s/%d unacknowledged: the insert queue is full",
+                batch.actor_run_id,
+                batch.seq,
+                level=logging.INFO,
             )
 
     def _insert_loop(self) -> None:
@@ -107,8 +105,14 @@ class ReplayService:
         try:
             ack = self.core.insert(batch, timeout=self.insert_timeout, payload=payload)
         except RateLimitTimeout as exc:
-            self._reject("rate_limited")
-            log.info("left batch %s/%d unacknowledged: %s", batch.actor_run_id, batch.seq, exc)
+            self.rejected.record(
+                "rate_limited",
+                "left batch %s/%d unacknowledged: %s",
+                batch.actor_run_id,
+                batch.seq,
+                exc,
+                level=logging.INFO,
+            )
             return
         finally:
             self._gauges()
@@ -133,7 +137,7 @@ class ReplayService:
         try:
             request = decode(payload, SampleRequest)
         except WireError as exc:
-            self._reject(exc.reason)
+            self.rejected.record(exc.reason)
             raise
         try:
             drawn = self.core.sample(request.count, self._rng, timeout=self.sample_timeout)

@@ -8,15 +8,11 @@ from pathlib import Path
 
 import zenoh
 
-from common.errors import InstructioNetError
 from common.wire.zenoh_bus import zenoh_config
+from services.router.config import DEFAULT_LISTEN, RouterConfig, RouterError
 from services.signals import stop_on_signals
 
-DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
-
-
-class RouterError(InstructioNetError, RuntimeError):
-    """A router that cannot start: a bad config file, or an endpoint it cannot listen on."""
+__all__ = ["DEFAULT_LISTEN", "RouterConfig", "RouterError", "router_config", "run"]
 
 
 def router_config(listen: Sequence[str], config_file: Path | None = None) -> zenoh.Config:
@@ -31,10 +27,11 @@ def router_config(listen: Sequence[str], config_file: Path | None = None) -> zen
         raise RouterError(str(exc)) from None
 
 
-def run(listen: Sequence[str], config_file: Path | None = None, ready: threading.Event | None = None) -> None:
+def run(config: RouterConfig, ready: threading.Event | None = None) -> None:
     """Open the router, say where it listens, and serve until SIGINT or SIGTERM."""
+    listen = config.endpoints
     try:
-        session = zenoh.open(router_config(listen, config_file))
+        session = zenoh.open(router_config(listen, config.config_file))
     except zenoh.ZError as exc:
         raise RouterError(
             f"cannot start the router on {', '.join(listen) or 'the configured endpoints'}: {exc}"

@@ -11,7 +11,7 @@ from bench import replay
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy
-from common.wire.convert import LABEL_FIELDS, batch_from_steps
+from common.train.transitions import LABEL_FIELDS, batch_from_steps
 from tests.fakes import FakeRenderer
 
 

@@ -15,7 +15,7 @@ import pytest
 import yaml
 from prometheus_client import CollectorRegistry, ProcessCollector
 
-from common.cli import build_parser
+from cli import build_parser
 from common.wire.metered import BusMetrics
 
 ROOT = Path(__file__).resolve().parents[2]

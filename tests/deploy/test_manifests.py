@@ -19,8 +19,8 @@ from typing import Any
 import pytest
 import yaml
 
-from common.cli import build_parser
-from common.cli.args import connect_endpoints
+from cli import build_parser
+from cli.args import connect_endpoints
 from common.train.config import train_preset
 
 ROOT = Path(__file__).resolve().parents[2]

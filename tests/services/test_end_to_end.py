@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from common.cli import main
+from cli import main
 from common.wire.codec import decode
 from common.wire.messages import Transition
 from services.launcher.progress import scrape, total

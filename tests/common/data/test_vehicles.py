@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli import main
 from common.bricks.catalog import shape_by_name
 from common.bricks.shape import Polarity
 from common.bricks.vehicle_parts import STUD, WHEEL_PIN
-from common.cli import main
 from common.data.reader import Dataset
 from common.data.registry import DATASETS, generate_scene, generator_for
 from common.data.tiler import FILL_PARTS, greedy_layout, layer_steps, part_for

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli import main
 from common.bricks.catalog import shape_by_name
 from common.bricks.rotations import rot_y, transform
-from common.cli import main
 from common.data.rc import RCConfig, sample_rc_scene
 from common.metrics.scores import f1, score
 from common.scene.assembly import Assembly

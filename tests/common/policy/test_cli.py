@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from common.cli import main
+from cli import main
 
 
 def test_info_prints_the_papers_sizes(capsys: pytest.CaptureFixture[str]) -> None:

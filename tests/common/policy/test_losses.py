@@ -21,6 +21,7 @@ from common.policy.losses import (
 )
 from common.policy.network import Choices, HeadLogits, InstructioNet
 from common.policy.obs import ObsTensors
+from common.wire.messages import TransitionBatch
 
 LOGITS = torch.tensor([[[0.0, 1.0], [2.0, -1.0]]])  # one row, a 2x2 "image"
 MASK = torch.tensor([[[False, True], [True, False]]])
@@ -137,11 +138,11 @@ def test_an_empty_mask_on_an_inactive_row_stays_finite(cursor: CursorLoss) -> No
     assert logits.click.grad is not None and torch.isfinite(logits.click.grad).all()
 
 
-def test_changing_an_inactive_label_does_not_change_the_loss(transitions: list) -> None:
+def test_changing_an_inactive_label_does_not_change_the_loss(wire: TransitionBatch) -> None:
     torch.manual_seed(0)
     config = preset("tiny")
     model = InstructioNet(config)
-    batch = collate(transitions, config)
+    batch = collate(wire.transitions, wire.instructions, config)
     modes = batch.expert.mode.tolist()
     assert Mode.INSERT in modes and Mode.PUSH in modes
     reference = compute_loss(model, batch).total.item()
@@ -172,11 +173,11 @@ def test_changing_an_inactive_label_does_not_change_the_loss(transitions: list) 
 
 
 @pytest.mark.parametrize("cursor", list(CursorLoss))
-def test_every_cursor_loss_trains_end_to_end(transitions: list, cursor: CursorLoss) -> None:
+def test_every_cursor_loss_trains_end_to_end(wire: TransitionBatch, cursor: CursorLoss) -> None:
     torch.manual_seed(0)
     config = preset("tiny", cursor_loss=cursor)
     model = InstructioNet(config)
-    out = compute_loss(model, collate(transitions[:4], config))
+    out = compute_loss(model, collate(wire.transitions[:4], wire.instructions, config))
     out.total.backward()
     assert torch.isfinite(out.total)
     assert all(p.grad is not None for p in model.click_decoder.parameters())

@@ -13,14 +13,15 @@ from common.policy.config import preset
 from common.policy.losses import compute_loss
 from common.policy.network import InstructioNet
 from common.rollout.policy import PolicyInput
+from common.wire.messages import TransitionBatch
 
 
 @pytest.mark.slow
-def test_tiny_memorises_a_batch_of_expert_transitions(transitions: list) -> None:
+def test_tiny_memorises_a_batch_of_expert_transitions(transitions: list, wire: TransitionBatch) -> None:
     torch.manual_seed(0)
     config = preset("tiny")
     model = InstructioNet(config)
-    batch = collate(transitions, config)
+    batch = collate(wire.transitions, wire.instructions, config)
     optimizer = torch.optim.AdamW(model.parameters(), lr=5e-4, weight_decay=0.0)
     first = compute_loss(model, batch).total.item()
     for _ in range(200):  # about 80 steps suffice; each takes ~0.3 s on one core

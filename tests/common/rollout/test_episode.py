@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from common.env.break_and_make import BreakAndMakeEnv
+from common.env.seeding import episode_rng
 from common.env.spaces import Mode, blank_action
 from common.expert.wrapper import ExpertWrapper
 from common.rollout.episode import rollout, run_episode
 from common.rollout.policy import ExpertPolicy, Mixture, RandomPolicy
-from common.rollout.seeding import episode_rng
 from tests.fakes import FakeRenderer
 
 

@@ -14,6 +14,7 @@ from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy
 from common.train.config import train_preset
 from common.train.loop import Trainer
+from common.train.transitions import batch_from_steps
 from tests.fakes import FakeRenderer
 
 pytestmark = pytest.mark.slow
@@ -22,13 +23,14 @@ pytestmark = pytest.mark.slow
 def _held_out(trainer: Trainer) -> dict[str, float]:
     """Loss and accuracy per head on every state of expert episodes on test scenes 0..9."""
     env = BreakAndMakeEnv(renderer=FakeRenderer(), dataset="rc-2", split="test")
-    items = [
-        (step.observation, step.expert)
+    steps = [
+        step
         for index in range(10)
-        for step in run_episode(env, ExpertPolicy(), seed=index, index=index)
+        for step in run_episode(env, ExpertPolicy(), seed=index, index=index, episode_id=index)
     ]
     env.close()
-    batch = collate(items, trainer.policy_config)
+    wire = batch_from_steps("held-out", 0, steps)
+    batch = collate(wire.transitions, wire.instructions, trainer.policy_config)
     trainer.model.eval()
     with torch.no_grad():
         return compute_loss(trainer.model, batch).metrics()

@@ -10,7 +10,8 @@ import torch
 
 from common.train import checkpoint
 from common.train.config import TrainConfig, TrainConfigError, train_preset
-from common.train.loop import Trainer, load_policy
+from common.train.loop import Trainer
+from common.train.model import load_policy
 from tests.fakes import FakeRenderer
 
 pytestmark = pytest.mark.slow
@@ -110,3 +111,60 @@ def test_paper_presets_carry_the_papers_table() -> None:
     assert rows["rc8"].lr_cut_frames == 15_800_000 and rows["rc2"].lr_cut_frames is None
     assert train_preset("rc2-bc").alpha == 1.0
     assert train_preset("rc2-cut").policy_overrides == {"conditional": False}
+
+
+def _as_format_1(run: Path) -> None:
+    """Rewrite a Trainer's checkpoint in the schema the Trainer wrote before there was one checkpoint."""
+    import msgpack
+
+    new = torch.load(run / checkpoint.WEIGHTS, weights_only=True)
+    state = msgpack.unpackb((run / checkpoint.STATE).read_bytes(), raw=False, strict_map_key=False)
+    counters = dict(new["counters"])
+    version = counters.pop("policy_version")
+    old = {
+        "format": 1,
+        "state_token": new["state_token"],
+        "train_config": new["train_config"],
+        "policy_config": new["policy_config"],
+        "model": new["model"],
+        "optimizer": new["optimizer"],
+        "counters": counters,
+        "learner_steps": counters["train_steps"],
+        "policy_version": version,
+        "torch_rng": new["rng"],
+    }
+    torch.save(old, run / checkpoint.WEIGHTS)
+    flat = {"format": 1, "token": state["token"], **state["state"]}
+    (run / checkpoint.STATE).write_bytes(msgpack.packb(flat, use_bin_type=True))
+
+
+def test_a_checkpoint_of_the_old_trainer_schema_loads_and_resumes(tmp_path: Path) -> None:
+    straight = Trainer(_config(), tmp_path / "a", renderer=FakeRenderer)
+    straight.run(frames=32, progress=False)
+    straight.close()
+    first = Trainer(_config(), tmp_path / "b", renderer=FakeRenderer)
+    first.run(frames=16, progress=False)
+    first.close()
+    _as_format_1(tmp_path / "b")
+    assert torch.load(tmp_path / "b" / checkpoint.WEIGHTS, weights_only=True)["format"] == 1
+    model, config, version = load_policy(tmp_path / "b")
+    assert (version, config) == (1, _config())
+    resumed = Trainer(_config(), tmp_path / "b", renderer=FakeRenderer)
+    assert resumed.counters["frames"] == 16 and resumed.policy.version == 1
+    resumed.run(frames=32, progress=False)
+    resumed.close()
+    assert resumed.counters == straight.counters and resumed.policy.version == straight.policy.version == 2
+    for name, value in straight.model.state_dict().items():
+        assert torch.equal(value, resumed.model.state_dict()[name]), name
+
+
+def test_a_checkpoint_of_an_unknown_schema_is_refused_by_name(tmp_path: Path) -> None:
+    torch.save({"format": 2, "state_token": "x", "model": {}}, tmp_path / checkpoint.WEIGHTS)
+    with pytest.raises(checkpoint.CheckpointError, match=r"format 2 schema \{kind, preset, train_config"):
+        load_policy(tmp_path)
+    torch.save({"format": 7}, tmp_path / checkpoint.WEIGHTS)
+    with pytest.raises(checkpoint.CheckpointError, match="format 1 or 2 .*found 7"):
+        load_policy(tmp_path)
+    torch.save({"format": 1, "model": {}, "kind": "mystery"}, tmp_path / checkpoint.WEIGHTS)
+    with pytest.raises(checkpoint.CheckpointError, match="format 1 \\(Trainer or learner\\) schema"):
+        load_policy(tmp_path)

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from common.env.break_and_make import BreakAndMakeEnv
-from common.env.spaces import Mode
 from common.rollout.episode import Step, run_episode
 from common.rollout.policy import ExpertPolicy
 from common.train.replay import ReplayStore
-from common.wire.convert import transition_from_step
+from common.train.transitions import transition_from_step
+from common.wire.images import decompress_image
+from common.wire.messages import SampleBatch, Transition
 from tests.fakes import FakeRenderer
 
 
@@ -27,28 +28,33 @@ def episodes() -> list[list[Step]]:
 
 def _fill(store: ReplayStore, steps: list[Step], source: str = "") -> None:
     for step in steps:
-        store.add(step, source=source)
+        store.insert(*transition_from_step(step), source=source)
 
 
 def _key(observation: dict) -> bytes:  # type: ignore[type-arg]
     return observation["image"].tobytes() + observation["target_image"].tobytes()
 
 
+def _target(batch: SampleBatch, transition: Transition) -> np.ndarray:
+    if not transition.instruction:
+        return np.zeros(transition.image_shape, np.uint8)
+    images = {(i.episode_id, i.digest): i for i in batch.instructions}
+    found = images[(transition.episode_id, transition.instruction)]
+    return decompress_image(found.image, transition.image_shape)
+
+
 def test_samples_return_exactly_what_was_stored(episodes: list[list[Step]]) -> None:
     store = ReplayStore(10_000)
     _fill(store, episodes[0])
-    by_image = {_key(s.observation): s for s in episodes[0]}
-    for observation, label in store.sample_pairs(50, np.random.default_rng(0)):
-        step = by_image[_key(observation)]
+    by_index = {s.index: s for s in episodes[0]}
+    batch = store.sample(50, np.random.default_rng(0))
+    for transition in batch.transitions:
+        step = by_index[transition.index]
         assert step.expert is not None
-        assert observation["phase"] == step.observation["phase"]
-        np.testing.assert_array_equal(observation["recolor"], step.observation["recolor"])
-        np.testing.assert_array_equal(label.click_mask, step.expert.click_mask)
-        np.testing.assert_array_equal(label.release_mask, step.expert.release_mask)
-        for key in ("mode", "rotation", "translation", "shape", "color", "button"):
-            assert label.action[key] == step.expert.action[key]
-        np.testing.assert_array_equal(label.action["click"], step.expert.action["click"])
-        assert label.kind == Mode(step.expert.action["mode"]).name.lower()
+        sent, _ = transition_from_step(step)
+        for name in ("image", "phase", "recolor", "click_mask", "release_mask", "click", "release", "mode"):
+            assert getattr(transition, name) == getattr(sent, name), name
+        np.testing.assert_array_equal(_target(batch, transition), step.observation["target_image"])
 
 
 def test_instruction_images_are_stored_once_per_episode(episodes: list[list[Step]]) -> None:
@@ -119,12 +125,15 @@ def test_state_round_trip_through_msgpack(episodes: list[list[Step]]) -> None:
     again = ReplayStore.from_state(msgpack.unpackb(blob, raw=False, strict_map_key=False))
     assert len(again) == len(store) and again.inserted == store.inserted
     assert again.instruction_images == store.instruction_images
-    a = store.sample_pairs(40, np.random.default_rng(5))
-    b = again.sample_pairs(40, np.random.default_rng(5))
-    for (obs_a, label_a), (obs_b, label_b) in zip(a, b, strict=True):
-        np.testing.assert_array_equal(obs_a["image"], obs_b["image"])
-        np.testing.assert_array_equal(obs_a["target_image"], obs_b["target_image"])
-        np.testing.assert_array_equal(label_a.click_mask, label_b.click_mask)
-        assert label_a.action["mode"] == label_b.action["mode"]
+    a = store.sample(40, np.random.default_rng(5))
+    b = again.sample(40, np.random.default_rng(5))
+    for ta, tb in zip(a.transitions, b.transitions, strict=True):
+        assert (ta.episode_id, ta.index, ta.image, ta.click_mask) == (
+            tb.episode_id,
+            tb.index,
+            tb.image,
+            tb.click_mask,
+        )
+        np.testing.assert_array_equal(_target(a, ta), _target(b, tb))
     _fill(again, episodes[0][:3])  # and it goes on evicting in order
     assert len(again) == 30

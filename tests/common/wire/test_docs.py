@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from common.wire import codec, topics
-from common.wire.convert import compress_image, instruction_digest
+from common.wire.images import compress_image, instruction_digest
 from common.wire.messages import InstructionImage, Transition, TransitionBatch
 
 DOC = Path(__file__).parents[3] / "docs" / "wire.md"

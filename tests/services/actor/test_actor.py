@@ -9,9 +9,9 @@ from common.env.break_and_make import BreakAndMakeEnv
 from common.errors import WireError
 from common.policy.config import preset
 from common.policy.network import InstructioNet
+from common.policy.weights import to_weights
 from common.rollout.pool import EnvPool
 from common.wire.messages import Ack
-from common.wire.weights import to_weights
 from services.actor.core import ActorCore
 from services.actor.outbox import Outbox
 from tests.fakes import FakeRenderer

@@ -10,12 +10,12 @@ from pathlib import Path
 from common.env.break_and_make import BreakAndMakeEnv
 from common.policy.config import preset
 from common.policy.network import InstructioNet
+from common.policy.weights import WEIGHTS_MAX_BYTES, to_weights
 from common.rollout.pool import EnvPool
 from common.wire import topics
 from common.wire.codec import DEFAULT_MAX_BYTES, encode
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import Ack
-from common.wire.weights import WEIGHTS_MAX_BYTES, to_weights
 from services.actor.core import ActorCore
 from services.actor.outbox import Outbox
 from services.actor.service import ActorService

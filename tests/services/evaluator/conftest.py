@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from common.policy.network import InstructioNet
+from common.policy.weights import to_weights
 from common.train.config import train_preset
-from common.train.loop import policy_config_for
+from common.train.model import policy_config_for
 from common.wire.messages import Weights
-from common.wire.weights import to_weights
 
 LEARNER = "learner-test"
 

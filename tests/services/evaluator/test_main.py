@@ -15,12 +15,12 @@ import pytest
 import torch
 from prometheus_client.parser import text_string_to_metric_families
 
-from common.cli import main
+from cli import main
+from common.policy.weights import WEIGHTS_MAX_BYTES
 from common.telemetry.mcap_reader import EpisodeLogReader
 from common.wire import topics
 from common.wire.codec import decode, encode
 from common.wire.messages import EvalReport, Weights
-from common.wire.weights import WEIGHTS_MAX_BYTES
 from common.wire.zenoh_bus import ZenohBus
 from tests.helpers import command, fails, first_line, free_port, stop
 

@@ -1,18 +1,22 @@
-"""What `instructionet up` starts: every command line parses with the real parser, ports and limits follow."""
+"""What `instructionet up` starts: a config per service that its command line parses back to, ports."""
 
 from __future__ import annotations
 
 import io
+import math
 import socket
 from pathlib import Path
 
 import pytest
 
-from common.cli import build_parser
+from cli import build_parser
 from common.errors import InstructioNetError
 from common.train.config import TrainConfigError, train_preset
+from services.actor.config import ActorConfig
+from services.config import to_argv
 from services.launcher.main import Launcher
 from services.launcher.plan import UpConfig, plan
+from services.replay.config import ReplayConfig
 from tests.helpers import fails
 
 
@@ -29,27 +33,39 @@ def test_every_service_gets_a_command_line_the_real_parser_accepts(tmp_path: Pat
     ]
     parser = build_parser()
     for process in processes:
-        args = parser.parse_args(process.args)
-        assert args.command == process.name.rstrip("0123456789")
+        args = parser.parse_args(to_argv(process.config))
+        assert args.command == process.role == process.name.rstrip("0123456789")
+        assert type(process.config).from_args(args) == process.config  # the command line says it all
         assert process.log == tmp_path / "logs" / f"{process.name}.log"
         if process.name != "router":
             assert args.connect == ["tcp/127.0.0.1:7000"] and args.run == "up"
             assert args.metrics_port == process.metrics_port
     assert [p.metrics_port for p in processes] == [0, 8000, 8001, 8002, 8003, 8004, 8005]
-    actors = [parser.parse_args(p.args) for p in processes[4:]]
+    actors = [parser.parse_args(to_argv(p.config)) for p in processes[4:]]
     assert (
         [a.seed for a in actors] == [0, 1, 2] and {a.alpha for a in actors} == {0.5} and actors[0].envs == 2
     )
-    replay = parser.parse_args(processes[1].args)
+    replay = parser.parse_args(to_argv(processes[1].config))
     assert replay.samples_per_insert == train_preset("rc2-cpu").samples_per_insert
     assert replay.dir == tmp_path / "replay" and replay.capacity == train_preset("rc2-cpu").replay_size
 
 
-def test_a_zero_rate_turns_the_limiter_off_and_extra_arguments_reach_their_service(tmp_path: Path) -> None:
-    processes = plan(UpConfig(out=tmp_path, samples_per_insert=0, extra={"actor": ["--mixture", "episode"]}))
+def test_a_zero_rate_turns_the_limiter_off_and_extra_fields_reach_their_service(tmp_path: Path) -> None:
+    processes = plan(UpConfig(out=tmp_path, samples_per_insert=0, extra={"actor": {"mixture": "episode"}}))
     parser = build_parser()
-    assert parser.parse_args(processes[1].args).samples_per_insert is None
-    assert parser.parse_args(processes[-1].args).mixture == "episode"
+    assert parser.parse_args(to_argv(processes[1].config)).samples_per_insert is None
+    assert parser.parse_args(to_argv(processes[-1].config)).mixture == "episode"
+
+
+def test_the_replay_tolerance_covers_the_actors_batches(tmp_path: Path) -> None:
+    ratio = train_preset("rc2-cpu").samples_per_insert
+    (replay,) = [p.config for p in plan(UpConfig(out=tmp_path)) if p.name == "replay"]
+    assert isinstance(replay, ReplayConfig)
+    assert replay.tolerance == math.ceil(
+        4 * max(ratio * ActorConfig.batch_size, train_preset("rc2-cpu").batch_size)
+    )
+    bigger = plan(UpConfig(out=tmp_path, extra={"actor": {"batch_size": 4096}}))[1].config
+    assert isinstance(bigger, ReplayConfig) and bigger.tolerance == math.ceil(4 * ratio * 4096)
 
 
 def test_bad_plans_are_refused_before_anything_starts(tmp_path: Path) -> None:

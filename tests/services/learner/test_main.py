@@ -12,13 +12,15 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+import torch
 from prometheus_client.parser import text_string_to_metric_families
 
+from common.policy.weights import WEIGHTS_MAX_BYTES
 from common.train import checkpoint
+from common.train.config import train_preset
 from common.wire import topics
 from common.wire.codec import decode, encode
 from common.wire.messages import TransitionBatch, Weights, WeightsAnnouncement
-from common.wire.weights import WEIGHTS_MAX_BYTES
 from common.wire.zenoh_bus import ZenohBus
 from tests.helpers import command, fails, first_line, free_port, stop
 
@@ -27,7 +29,7 @@ RUN = "learner-e2e"
 
 @pytest.mark.slow
 def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
-    tmp_path: Path, transitions: TransitionBatch
+    tmp_path: Path, labelled_batch: TransitionBatch
 ) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = command("router", "--listen", endpoint)
@@ -67,7 +69,7 @@ def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
         deadline = time.monotonic() + 20
         while not feeder.matched(topics.transitions(RUN)) and time.monotonic() < deadline:
             time.sleep(0.05)
-        feeder.publish(topics.transitions(RUN), encode(transitions))
+        feeder.publish(topics.transitions(RUN), encode(labelled_batch))
         assert "fresh, policy version 0" in first_line(learner, re.escape("learner learner: run")).string
 
         def versions(run_id: str | None = None) -> list[int]:
@@ -161,6 +163,17 @@ def test_bad_input_is_a_clear_error(
 def test_a_folder_of_another_preset_is_a_clear_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    checkpoint.save(tmp_path, {"kind": "learner", "preset": "rc4-cpu"}, {})
+    counters = {"train_steps": 0, "samples": 0, "policy_version": 0}
+    body = checkpoint.Body(
+        kind="learner",
+        preset="rc4-cpu",
+        train_config=train_preset("rc4-cpu").as_dict(),
+        policy_config={},
+        model={},
+        optimizer={},
+        counters=counters,
+        rng=torch.get_rng_state(),
+    )
+    checkpoint.save(tmp_path, body, {})
     args = ["learner", "--connect", "tcp/127.0.0.1:1", "--dir", str(tmp_path), "--metrics-port", "0"]
     fails([*args, "--preset", "rc2-cpu"], capsys, "preset 'rc4-cpu', not 'rc2-cpu'")

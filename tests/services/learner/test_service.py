@@ -12,12 +12,13 @@ import pytest
 from prometheus_client import generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
+from common.policy.weights import WEIGHTS_MAX_BYTES, to_model
+from common.train.config import train_preset
+from common.train.learner import LearnerCore
 from common.wire import topics
 from common.wire.codec import DEFAULT_MAX_BYTES, decode, encode
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import SampleBatch, SampleRequest, Weights, WeightsAnnouncement
-from common.wire.weights import WEIGHTS_MAX_BYTES, to_model
-from services.learner.core import LearnerCore
 from services.learner.service import LearnerService
 from tests.helpers import bad_payloads
 
@@ -87,7 +88,9 @@ def test_weights_are_published_every_k_steps_and_served_to_late_joiners(
     on_announce = lambda k, p: announced.append(decode(p, WeightsAnnouncement))  # noqa: E731
     observer.subscribe(topics.weights_announce(RUN), on_announce)
     observer.subscribe(topics.weights(RUN), lambda k, p: weights.append(p))
-    core = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=2, checkpoint_every=3)
+    core = LearnerCore(
+        train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu", publish_every=2, checkpoint_every=3
+    )
     service = LearnerService(InProcessBus(network), RUN, core, name="l1", batch_size=3)
     token = observer.declare_token(topics.liveliness(RUN, "actor", "a1"))
     assert _wait(lambda: service.actors_alive == 1)
@@ -128,7 +131,7 @@ def test_bad_replies_are_counted_and_the_loop_goes_on(
     unlabelled = replace(good, transitions=tuple(replace(t, shape=10_000) for t in good.transitions))
     garbage = [*bad_payloads(encode(good), DEFAULT_MAX_BYTES).values(), encode(unlabelled)]
     replay = FakeReplay(network, sample, garbage)
-    core = LearnerCore("rc2-cpu", tmp_path, device="cpu")
+    core = LearnerCore(train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu")
     service = LearnerService(InProcessBus(network), RUN, core, batch_size=2, backoff=0.01, max_backoff=0.02)
     serving(service)
     assert _wait(lambda: core.train_steps >= 1)
@@ -144,7 +147,7 @@ def test_bad_replies_are_counted_and_the_loop_goes_on(
 
 def test_without_a_replay_the_loop_backs_off_and_stops_promptly(tmp_path: Path) -> None:
     network = InProcessNetwork()
-    core = LearnerCore("rc2-cpu", tmp_path, device="cpu")
+    core = LearnerCore(train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu")
     service = LearnerService(
         InProcessBus(network), RUN, core, query_timeout=0.1, backoff=0.05, max_backoff=0.2
     )

@@ -11,8 +11,8 @@ import pytest
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import Step, run_episode
 from common.rollout.policy import ExpertPolicy
+from common.train.transitions import batch_from_steps
 from common.wire.codec import encode
-from common.wire.convert import batch_from_steps
 from common.wire.messages import TransitionBatch
 from services.replay.core import ReplayCore, SeenBatches
 from services.replay.limiter import RateLimitTimeout, SamplesPerInsert

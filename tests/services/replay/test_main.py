@@ -13,9 +13,9 @@ from prometheus_client.parser import text_string_to_metric_families
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy
+from common.train.transitions import batch_from_steps
 from common.wire import topics
 from common.wire.codec import decode, encode
-from common.wire.convert import batch_from_steps
 from common.wire.messages import Ack, SampleBatch, SampleRequest
 from common.wire.zenoh_bus import ZenohBus
 from tests.fakes import FakeRenderer

@@ -14,9 +14,9 @@ from prometheus_client.parser import text_string_to_metric_families
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import Step, run_episode
 from common.rollout.policy import ExpertPolicy
+from common.train.transitions import batch_from_steps
 from common.wire import topics
 from common.wire.codec import DEFAULT_MAX_BYTES, decode, encode
-from common.wire.convert import batch_from_steps
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import Ack, SampleBatch, SampleRequest
 from services.replay.core import ReplayCore

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from common.cli import main
+from cli import main
 from common.wire.zenoh_bus import ZenohBus
 from tests.helpers import command, fails, free_port, stop
 

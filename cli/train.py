@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from common.cli.args import at_least
+from cli.args import at_least
 
 if TYPE_CHECKING:
     from common.rollout.episode import Step
@@ -53,7 +53,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help="run a checkpoint's policy alone on test episodes: F1b, F1e, F1a, AED",
         description="Evaluate a checkpoint on test scenes 0..N-1; print the paper's table as one JSON line.",
     )
-    ev.add_argument("--checkpoint", type=Path, required=True, help="a run directory or its checkpoint.pt")
+    ev.add_argument(
+        "--checkpoint",
+        type=Path,
+        required=True,
+        help="a `train` run directory, a learner's --dir, or its checkpoint.pt",
+    )
     ev.add_argument("--dataset", default=None, help="dataset (default: the one it was trained on)")
     ev.add_argument(
         "--episodes", type=at_least(1), default=None, help="test episodes (default: the preset's)"
@@ -80,7 +85,7 @@ def _train(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     overrides = {k: v for k, v in (("seed", args.seed), ("envs", args.envs)) if v is not None}
     config = train_preset(args.preset, **overrides)
-    trainer = Trainer(config, args.out, device=args.device)
+    trainer = Trainer(config, args.out, device=args.device, preset=args.preset)
     try:
         trainer.run(frames=args.frames, minutes=args.minutes, progress=not args.no_progress)
     finally:
@@ -96,7 +101,7 @@ def _train(args: argparse.Namespace) -> int:
 def _eval(args: argparse.Namespace) -> int:
     from common.policy.act import LearnedPolicy
     from common.train.evaluate import evaluate, table, write_csv
-    from common.train.loop import load_policy
+    from common.train.model import load_policy
 
     model, config, version = load_policy(args.checkpoint, device=args.device)
     policy = LearnedPolicy(model, args.device, sample=args.sample, version=version)

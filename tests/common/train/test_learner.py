@@ -1,25 +1,40 @@
-"""The learner core: steps train, versions count publications, a restart resumes and never goes down."""
+"""The one learner core: steps train, versions count publications, a restart resumes and never goes down."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
 
 from common.errors import WireError
 from common.policy.network import HEADS
-from common.train import checkpoint
+from common.policy.weights import to_model
 from common.train.checkpoint import CheckpointError
+from common.train.config import train_preset
+from common.train.learner import PUBLISHED, LearnerCore, LearnerError, resolve_device
 from common.wire.messages import SampleBatch
-from common.wire.weights import to_model
-from services.learner.core import PUBLISHED, LearnerCore, LearnerError, resolve_device
 
 Sampler = Callable[..., SampleBatch]
 """The conftest's `sample` fixture: sample(count, start=0, acted_by=0)."""
+
+
+@pytest.fixture(autouse=True)
+def one_thread() -> Iterator[None]:
+    """One torch thread: on the shared 2-core machine more threads only make the tiny model slower."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def make(preset: str, folder: Path | str, **settings: Any) -> LearnerCore:
+    """The learner service's core of a preset on the CPU."""
+    return LearnerCore(train_preset(preset), folder, preset=preset, **{"device": "cpu", **settings})
 
 
 def _weights(core: LearnerCore) -> dict[str, torch.Tensor]:
@@ -27,9 +42,10 @@ def _weights(core: LearnerCore) -> dict[str, torch.Tensor]:
 
 
 def test_steps_train_and_versions_count_publications(tmp_path: Path, sample: Sampler) -> None:
-    core = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=2, checkpoint_every=100)
+    core = make("rc2-cpu", tmp_path, publish_every=2, checkpoint_every=100)
     assert core.should_publish and not core.resumed and core.learner_run_id.startswith("learner-")
-    first = core.publish()
+    assert core.publish() == 0
+    first = core.weights()
     assert (first.policy_version, first.learner_run_id) == (0, core.learner_run_id)
     before = _weights(core)
     figures = core.step(sample(4, acted_by=0))
@@ -40,8 +56,9 @@ def test_steps_train_and_versions_count_publications(tmp_path: Path, sample: Sam
     assert (core.train_steps, core.samples) == (2, 8)
     assert {"loss", "grad_norm", "lr"} | {f"loss/{h}" for h in HEADS} <= set(figures)
     assert core.should_publish
-    second = core.publish()
-    assert second.policy_version == 1 and not core.should_publish
+    assert core.publish() == 1 and not core.should_publish
+    second = core.weights()
+    assert second.policy_version == 1
     for name, value in to_model(second).state_dict().items():  # what goes out is the trained model
         torch.testing.assert_close(value, after[name])
     lag = core.step(sample(4, acted_by=0))["policy_lag_versions"]
@@ -50,47 +67,48 @@ def test_steps_train_and_versions_count_publications(tmp_path: Path, sample: Sam
 
 
 def test_a_restart_resumes_and_never_publishes_a_version_again(tmp_path: Path, sample: Sampler) -> None:
-    first = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
-    seen = [first.publish().policy_version]
+    first = make("rc2-cpu", tmp_path, publish_every=1, checkpoint_every=2)
+    seen = [first.publish()]
     for step in range(3):
         first.step(sample(2, start=2 * step))
         assert first.should_publish
-        seen.append(first.publish().policy_version)
+        seen.append(first.publish())
         if first.should_checkpoint:
             first.save()
             saved = _weights(first)
     assert seen == [0, 1, 2, 3]
     # Killed after publishing version 3 at step 3; the checkpoint is of step 2 (version 2).
-    second = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
+    second = make("rc2-cpu", tmp_path, publish_every=1, checkpoint_every=2)
     assert second.resumed and second.learner_run_id != first.learner_run_id
-    assert (second.train_steps, second.samples, second.learner.steps) == (2, 4, 2)
+    assert (second.train_steps, second.samples) == (2, 4)
     for name, value in _weights(second).items():
         torch.testing.assert_close(value, saved[name])
     assert second.should_publish
-    assert second.publish().policy_version == 4  # the restored (step 2) weights are not version 3's
+    assert second.publish() == 4  # the restored (step 2) weights are not version 3's
     second.step(sample(2))
-    assert second.publish().policy_version == 5
+    assert second.publish() == 5
     second.save()  # a clean stop
-    third = LearnerCore("rc2-cpu", tmp_path, device="cpu", publish_every=1, checkpoint_every=2)
+    third = make("rc2-cpu", tmp_path, publish_every=1, checkpoint_every=2)
     assert (third.train_steps, third.policy_version) == (3, 5)
-    assert third.publish().policy_version == 6  # even after a clean stop: version 5 is taken
+    assert third.publish() == 6  # even after a clean stop: version 5 is taken
 
 
 def test_another_presets_or_a_foreign_checkpoint_is_refused(tmp_path: Path) -> None:
-    LearnerCore("rc2-cpu", tmp_path / "a", device="cpu").save()
+    make("rc2-cpu", tmp_path / "a").save()
     with pytest.raises(CheckpointError, match="preset 'rc2-cpu', not 'rc4-cpu'.*another --dir"):
-        LearnerCore("rc4-cpu", tmp_path / "a", device="cpu")
-    checkpoint.save(tmp_path / "b", {"model": {}}, {})  # e.g. a one-process Trainer's checkpoint
-    with pytest.raises(CheckpointError, match="not a learner checkpoint"):
-        LearnerCore("rc2-cpu", tmp_path / "b", device="cpu")
+        make("rc4-cpu", tmp_path / "a")
+    trainers = LearnerCore(train_preset("rc2-cpu"), tmp_path / "b", kind="train", device="cpu")
+    trainers.save()  # a one-process Trainer's checkpoint
+    with pytest.raises(CheckpointError, match="not a learner checkpoint \\(a train one\\)"):
+        make("rc2-cpu", tmp_path / "b")
     (tmp_path / "c").mkdir()
     (tmp_path / "c" / PUBLISHED).write_text("{not json")
     with pytest.raises(CheckpointError, match=PUBLISHED):
-        LearnerCore("rc2-cpu", tmp_path / "c", device="cpu")
+        make("rc2-cpu", tmp_path / "c")
 
 
 def test_a_batch_that_cannot_be_trained_on_is_refused_uncounted(tmp_path: Path, sample: Sampler) -> None:
-    core = LearnerCore("rc2-cpu", tmp_path, device="cpu")
+    core = make("rc2-cpu", tmp_path)
     good = sample(2)
     empty = SampleBatch((), (), 0, 0)
     bad_label = replace(good, transitions=(replace(good.transitions[0], shape=10_000), good.transitions[1]))
@@ -110,4 +128,4 @@ def test_bad_settings_are_named() -> None:
         with pytest.raises(LearnerError, match="no CUDA device"):
             resolve_device("cuda")
     with pytest.raises(LearnerError, match="publish_every must be >= 1"):
-        LearnerCore("rc2-cpu", "unused", publish_every=0)
+        make("rc2-cpu", "unused", publish_every=0)

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from common.cli import main
+from cli import main
 from common.train.config import train_preset
+from common.train.learner import LearnerCore
 from common.train.loop import Trainer
+from common.wire.messages import SampleBatch
 from tests.fakes import FakeRenderer
 from tests.helpers import fails
 
@@ -52,3 +55,20 @@ def test_eval_prints_the_table_and_writes_the_csv(tmp_path: Path, capsys: pytest
     assert {"f1b", "f1e", "f1a", "aed"} <= set(row) and Path(row["csv"]).is_file()
     assert row["mcap"] == str(log)
     assert main(["episode", "replay", str(log)]) == 0  # the logged episodes reproduce their scores
+
+
+@pytest.mark.egl
+def test_eval_takes_a_learner_services_folder_as_it_takes_a_train_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], sample: Callable[..., SampleBatch]
+) -> None:
+    folder = tmp_path / "learner"
+    core = LearnerCore(train_preset("rc2-cpu"), folder, preset="rc2-cpu", device="cpu")
+    core.publish()  # what the service does: version 0 at the start, then every K steps, saved on stop
+    for start in (0, 4):
+        core.step(sample(4, start=start))
+    core.publish()
+    core.save()
+    assert main(["eval", "--checkpoint", str(folder), "--episodes", "1"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["dataset"] == "rc-2" and row["episodes"] == 1 and row["policy_version"] == 1
+    assert Path(row["csv"]).parent == folder

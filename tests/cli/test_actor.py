@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import pytest
 
-from common.cli import main
+from cli import main
 from services.actor import main as actor_main
+from services.actor.config import ActorConfig
 from services.actor.outbox import MAX_PENDING
 from tests.helpers import fails
 
@@ -15,15 +14,18 @@ BUS = ["actor", "--connect", "tcp/127.0.0.1:1"]
 
 
 def test_the_flags_reach_the_actor(monkeypatch: pytest.MonkeyPatch) -> None:
-    seen: dict[str, Any] = {}
-    monkeypatch.setattr(actor_main, "run", lambda **kwargs: seen.update(kwargs))
+    seen: list[ActorConfig] = []
+    monkeypatch.setattr(actor_main, "run", seen.append)
     assert main([*BUS, "--run", "r1", "--envs", "3", "--alpha", "0.5", "--max-pending", "2"]) == 0
-    assert (seen["run_name"], seen["envs"], seen["alpha"], seen["max_pending"]) == ("r1", 3, 0.5, 2)
-    assert seen["connect"] == ["tcp/127.0.0.1:1"] and seen["unit"] == "step"
+    (config,) = seen
+    assert (config.bus.run, config.envs, config.alpha, config.max_pending) == ("r1", 3, 0.5, 2)
+    assert config.bus.connect == ("tcp/127.0.0.1:1",) and config.mixture == "step"
     seen.clear()
     assert main([*BUS, "--mixture", "episode"]) == 0
-    assert seen["max_pending"] == MAX_PENDING and seen["unit"] == "episode"
-    assert seen["alpha"] == 0.75 and seen["envs"] == 8  # rc2-cpu's
+    (config,) = seen
+    assert config.max_pending == MAX_PENDING and config.mixture == "episode"
+    assert config.alpha is None and config.envs is None and config.seed is None  # the preset's; a random one
+    assert config == ActorConfig(bus=config.bus, mixture="episode")  # the defaults are the config's
 
 
 @pytest.mark.parametrize(
@@ -41,5 +43,5 @@ def test_the_flags_reach_the_actor(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_bad_input_is_a_clear_error(
     args: list[str], expected: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    monkeypatch.setattr(actor_main, "run", lambda **kwargs: pytest.fail("the actor ran"))
+    monkeypatch.setattr(actor_main, "run", lambda config: pytest.fail("the actor ran"))
     fails(args, capsys, expected)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from common.cli import COMMAND_GROUPS, main
+from cli import COMMAND_GROUPS, main
 from common.scene.ldraw import read_scene
 
 
@@ -20,7 +20,7 @@ def test_version_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert main([]) == 2
     assert main(["data"]) == 2
     assert "make" in capsys.readouterr().err
-    assert "common.cli.data" in COMMAND_GROUPS
+    assert "cli.data" in COMMAND_GROUPS
 
 
 def test_usage_error_returns_2(capsys: pytest.CaptureFixture[str]) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.cli import main
+from cli import main
 from common.scene import ldraw
 from common.scene.ldraw import format_ldraw
 
@@ -81,7 +81,7 @@ def test_bad_mode_is_a_usage_error(capsys: pytest.CaptureFixture[str], good: Pat
 
 
 def test_help_states_the_limits() -> None:
-    from common.cli import build_parser
+    from cli import build_parser
 
     text = " ".join(build_parser()._subparsers._group_actions[0].choices["score"].format_help().split())  # type: ignore[union-attr]
     assert f"{ldraw.MAX_PARTS:,} parts" in text and f"{ldraw.MAX_FILE_BYTES // 2**20} MiB" in text

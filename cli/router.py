@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from services.router.config import DEFAULT_LISTEN, RouterConfig
+
 
 def add_commands(subparsers: argparse._SubParsersAction) -> None:
     """The `router` command."""
@@ -17,23 +19,21 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--listen",
         action="append",
-        default=None,
+        default=RouterConfig.listen,
         metavar="ENDPOINT",
-        help="endpoint to listen on, repeatable (default tcp/0.0.0.0:7447; tls/... with --config)",
+        help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN}; tls/... with --config)",
     )
     p.add_argument(
-        "--config", type=Path, default=None, help="a zenoh config file (json5): TLS, access control"
+        "--config",
+        type=Path,
+        default=RouterConfig.config_file,
+        help="a zenoh config file (json5): TLS, access control",
     )
     p.set_defaults(func=_router)
 
 
 def _router(args: argparse.Namespace) -> int:
-    from services.router.main import DEFAULT_LISTEN, run
+    from services.router.main import run
 
-    if args.config is not None and not args.config.is_file():
-        from services.router.main import RouterError
-
-        raise RouterError(f"--config {args.config}: no such file")
-    listen = args.listen if args.listen is not None else ([] if args.config is not None else [DEFAULT_LISTEN])
-    run(listen, args.config)
+    run(RouterConfig.from_args(args))
     return 0

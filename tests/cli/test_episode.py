@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from common.cli import main
+from cli import main
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import run_episode
 from common.rollout.policy import ExpertPolicy, Mixture, RandomPolicy

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from common.cli import main
+from cli import main
 from tests.helpers import fails
 
 

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from common.cli.args import at_least, image_path
+from cli.args import at_least, image_path
 
 if TYPE_CHECKING:
     from common.telemetry.mcap_reader import RecordedStep

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.cli import main
+from cli import main
 from common.data.registry import generate_scene, generator_for
 from common.scene.ldraw import read_scene
 from tests.helpers import fails

@@ -10,19 +10,19 @@ from importlib import metadata
 from common.errors import InstructioNetError
 
 COMMAND_GROUPS: tuple[str, ...] = (
-    "common.cli.catalog",
-    "common.cli.data",
-    "common.cli.env",
-    "common.cli.score",
-    "common.cli.policy",
-    "common.cli.train",
-    "common.cli.router",
-    "common.cli.services",
-    "common.cli.learner",
-    "common.cli.actor",
-    "common.cli.up",
-    "common.cli.episode",
-    "common.cli.evaluator",
+    "cli.catalog",
+    "cli.data",
+    "cli.env",
+    "cli.score",
+    "cli.policy",
+    "cli.train",
+    "cli.router",
+    "cli.replay",
+    "cli.learner",
+    "cli.actor",
+    "cli.up",
+    "cli.episode",
+    "cli.evaluator",
 )
 """Modules exposing ``add_commands(subparsers)``; adding a command group is one line here."""
 

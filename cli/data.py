@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from common.cli.args import add_dataset_options, at_least, dataset_source
+from cli.args import add_dataset_options, at_least, dataset_source
 
 if TYPE_CHECKING:
     from common.data.reader import Dataset

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from common.cli.args import add_dataset_options, at_least, dataset_choice, image_path
+from cli.args import add_dataset_options, at_least, dataset_choice, image_path
 
 PANEL = 384
 

@@ -1,0 +1,49 @@
+"""`instructionet replay`: the replay service (services/replay)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cli.args import at_least
+from services.config import BusConfig, ServiceConfig
+from services.replay.config import ReplayConfig
+
+_D = ReplayConfig  # the defaults
+
+
+def add_commands(subparsers: argparse._SubParsersAction) -> None:
+    """The `replay` command."""
+    p = subparsers.add_parser(
+        "replay",
+        help="run the replay service: durable FIFO of transitions, acks, rate-limited samples",
+        description="The replay service (docs/services.md): stores the actors' transition batches durably "
+        "in --dir, acknowledges them, and answers the learner's sample queries.",
+    )
+    BusConfig.add_arguments(p)
+    p.add_argument("--dir", type=Path, required=True, help="data folder (the journal; a restart resumes it)")
+    p.add_argument(
+        "--capacity", type=at_least(1), default=_D.capacity, help=f"transitions kept (default {_D.capacity})"
+    )
+    p.add_argument(
+        "--samples-per-insert",
+        type=float,
+        default=_D.samples_per_insert,
+        help="rate limit (default: none); e.g. 2 for the paper",
+    )
+    p.add_argument(
+        "--min-size", type=at_least(1), default=_D.min_size, help="transitions before the first sample"
+    )
+    p.add_argument(
+        "--tolerance", type=at_least(1), default=_D.tolerance, help="samples either side may run ahead"
+    )
+    p.add_argument("--name", default=_D.name, help="this instance's name")
+    ServiceConfig.add_arguments(p, _D.service)
+    p.set_defaults(func=_replay)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from services.replay.main import run
+
+    run(ReplayConfig.from_args(args))
+    return 0

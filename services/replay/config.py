@@ -1,0 +1,56 @@
+"""The replay's config: `instructionet replay` parses to it, `services.replay.main.run` runs it."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar
+
+from services.config import BusConfig, ServiceConfig, flag
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplayConfig:
+    """One replay process.
+
+    Attributes:
+        bus: its bus.
+        folder: the data folder (`--dir`: the journal; a restart resumes it).
+        capacity: transitions kept.
+        samples_per_insert: the rate limit (None: none).
+        min_size: transitions before the first sample (with a rate limit).
+        tolerance: samples either side may run ahead (with a rate limit).
+        name: this instance's name.
+        service: status lines and /metrics.
+    """
+
+    command: ClassVar[str] = "replay"
+
+    bus: BusConfig
+    folder: Path = field(metadata=flag("--dir"))
+    capacity: int = 32768
+    samples_per_insert: float | None = None
+    min_size: int = 1024
+    tolerance: int = 256
+    name: str = "replay"
+    service: ServiceConfig = ServiceConfig(metrics_port=9102)
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> ReplayConfig:
+        """The config `instructionet replay` was given; InstructioNetError naming a bad value."""
+        from common.errors import InstructioNetError
+
+        service = ServiceConfig.from_args(args)
+        if args.samples_per_insert is not None and not args.samples_per_insert > 0:
+            raise InstructioNetError(f"--samples-per-insert must be > 0, got {args.samples_per_insert}")
+        return cls(
+            bus=BusConfig.from_args(args),
+            folder=args.dir,
+            capacity=args.capacity,
+            samples_per_insert=args.samples_per_insert,
+            min_size=args.min_size,
+            tolerance=args.tolerance,
+            name=args.name,
+            service=service,
+        )
