@@ -15,13 +15,20 @@ from common.policy.act import LearnedPolicy
 from common.policy.batch import PolicyBatch
 from common.policy.config import PolicyConfig, preset
 from common.policy.losses import compute_loss
-from common.policy.network import Choices, InstructioNet, head_sizes
+from common.policy.network import HEADS, Choices, InstructioNet, active_heads, head_sizes
 from common.policy.obs import ObsTensors
 from common.rollout.policy import PolicyInput
 
 
-def synthetic_batch(config: PolicyConfig, rows: int, generator: torch.Generator) -> PolicyBatch:
-    """Random images and labels of the right shapes; every row's masks hold a few pixels."""
+def synthetic_batch(
+    config: PolicyConfig, rows: int, generator: torch.Generator, assemble_only: bool = False
+) -> PolicyBatch:
+    """Random images and labels of the right shapes; every row's masks hold a few pixels.
+
+    Modes are uniform over the nine (4 of 9 read a click, 1 of 9 a release: RC-2's expert rows are
+    36% and 9%), or all ASSEMBLE with `assemble_only`: both dense decoders on every row, the cost of
+    a step before they ran only where read.
+    """
     size = config.image_size
 
     def draw(high: int, *shape: int) -> torch.Tensor:
@@ -29,7 +36,7 @@ def synthetic_batch(config: PolicyConfig, rows: int, generator: torch.Generator)
 
     sizes = head_sizes(config)
     expert = Choices(
-        mode=draw(len(Mode)),
+        mode=torch.full((rows,), int(Mode.ASSEMBLE)) if assemble_only else draw(len(Mode)),
         rotation=draw(sizes["rotation"]),
         translation=draw(sizes["translation"]),
         shape=draw(sizes["shape"]),
@@ -50,7 +57,15 @@ def synthetic_batch(config: PolicyConfig, rows: int, generator: torch.Generator)
     return PolicyBatch(obs, expert, *masks)
 
 
-def train_samples_per_s(config: PolicyConfig, rows: int, repeats: int, warm_up: bool = True) -> float:
+def decoder_rows(batch: PolicyBatch) -> tuple[int, int]:
+    """Rows of the batch the click and the release decoder run on."""
+    gates = active_heads(batch.expert.mode)
+    return int(gates[:, HEADS.index("click")].sum()), int(gates[:, HEADS.index("release")].sum())
+
+
+def train_samples_per_s(
+    config: PolicyConfig, rows: int, repeats: int, warm_up: bool = True, assemble_only: bool = False
+) -> float:
     """Median training samples/s: teacher-forced forward, summed-probability loss, backward, AdamW step.
 
     The untimed warm-up step (allocator, oneDNN kernels) can be skipped where one step takes seconds.
@@ -59,7 +74,7 @@ def train_samples_per_s(config: PolicyConfig, rows: int, repeats: int, warm_up: 
     model = InstructioNet(config).train()
     # The paper's optimiser (section 4.8): AdamW, lr 5e-5, betas (0.9, 0.95), weight decay 0.1.
     optimizer = torch.optim.AdamW(model.parameters(), lr=5e-5, betas=(0.9, 0.95), weight_decay=0.1)
-    batch = synthetic_batch(config, rows, torch.Generator().manual_seed(0))
+    batch = synthetic_batch(config, rows, torch.Generator().manual_seed(0), assemble_only)
 
     def step(_: int) -> None:
         loss = compute_loss(model, batch).total
@@ -124,13 +139,23 @@ def main(argv: Sequence[str] | None = None) -> None:
         figures[key], units[key] = round(value, 2), unit
         print(f"  {key}: {value:.2f} {unit} ({note})", flush=True)
 
-    print("learner: synthetic 128x128 batches, every head active; medians of repeated steps")
+    print("learner: synthetic 128x128 batches of uniform modes; medians of repeated steps")
+    click_rows, release_rows = decoder_rows(
+        synthetic_batch(preset("tiny"), 64, torch.Generator().manual_seed(0))
+    )
+    record("click_decoder_rows_b64", click_rows, "rows", "of the batch of 64 the click decoder runs on")
+    record("release_decoder_rows_b64", release_rows, "rows", "of the batch of 64 the release decoder runs on")
+    every = train_samples_per_s(preset("tiny"), 64, 2 if quick else 5, assemble_only=True)
+    record("tiny_train_samples_per_s_all_rows", every, "samples/s", "batch 64, both decoders on every row")
     for name in ("tiny", "small"):
         config = preset(name)
         for rows, suffix in ((16, "_b16"), (64, "")):
             repeats = (2 if name == "tiny" else 1) if quick else (5 if name == "tiny" else 3)
             rate = train_samples_per_s(config, rows, repeats)
             record(f"{name}_train_samples_per_s{suffix}", rate, "samples/s", f"batch {rows}")
+            if (name, rows) == ("tiny", 64):
+                ratio = rate / every
+                record("tiny_decoders_on_read_rows_speedup", ratio, "x", "against both decoders on every row")
         for rows, suffix in ((1, ""), (32, "_b32")):
             repeats = (5 if rows == 1 else 2) if quick else (30 if rows == 1 else 5)
             record(f"{name}_act_ms{suffix}", act_ms(config, rows, repeats), "ms", f"per action, batch {rows}")

@@ -37,7 +37,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help=f"evaluate every V-th policy version (default {_D.every})",
     )
     p.add_argument("--dataset", default=_D.dataset, help="evaluate on this dataset (default: the preset's)")
-    p.add_argument("--sample", action="store_true", help="sample every head (default: argmax)")
+    acting = p.add_mutually_exclusive_group()
+    acting.add_argument(
+        "--argmax", dest="sample", action="store_false", help="take every head's argmax instead of sampling"
+    )
+    acting.add_argument(
+        "--sample", dest="sample", action="store_true", help="sample every head (the default, as the paper)"
+    )
+    p.set_defaults(sample=_D.sample)
     p.add_argument(
         "--no-labels",
         dest="labels",

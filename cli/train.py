@@ -66,7 +66,17 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument(
         "--expert-instructions", action="store_true", help="the expert makes the instruction stack"
     )
-    ev.add_argument("--sample", action="store_true", help="sample every head (default: argmax)")
+    acting = ev.add_mutually_exclusive_group()
+    acting.add_argument(
+        "--argmax", dest="sample", action="store_false", help="take every head's argmax instead of sampling"
+    )
+    acting.add_argument(
+        "--sample",
+        dest="sample",
+        action="store_true",
+        help="sample every head (the default: the preset's eval_sample, as the paper)",
+    )
+    ev.set_defaults(sample=None)
     ev.add_argument(
         "--csv", type=Path, default=None, help="per-episode CSV (default: next to the checkpoint)"
     )
@@ -100,18 +110,19 @@ def _train(args: argparse.Namespace) -> int:
 
 def _eval(args: argparse.Namespace) -> int:
     from common.policy.act import LearnedPolicy
-    from common.train.evaluate import evaluate, table, write_csv
+    from common.train.evaluate import endings, evaluate, intervals, table, write_csv
     from common.train.model import load_policy
 
     model, config, version = load_policy(args.checkpoint, device=args.device)
-    policy = LearnedPolicy(model, args.device, sample=args.sample, version=version)
+    sample = config.eval_sample if args.sample is None else args.sample
+    policy = LearnedPolicy(model, args.device, sample=sample, version=version)
     dataset = args.dataset or config.dataset
     episodes = args.episodes or config.eval_episodes
     log = None
     if args.mcap is not None:
         from common.telemetry.mcap_writer import EpisodeLogWriter
 
-        metadata = {"policy_version": version, "checkpoint": str(args.checkpoint), "sample": args.sample}
+        metadata = {"policy_version": version, "checkpoint": str(args.checkpoint), "sample": sample}
         log = EpisodeLogWriter(args.mcap, {**metadata, "expert_instructions": args.expert_instructions})
 
     def logged(index: int, steps: list[Step]) -> None:
@@ -142,8 +153,10 @@ def _eval(args: argparse.Namespace) -> int:
         "dataset": dataset,
         "policy_version": version,
         "expert_instructions": args.expert_instructions,
-        "sample": args.sample,
+        "sample": sample,
         **table(results),
+        **intervals(results),
+        **endings(results),
         "csv": str(csv_path),
         **({} if args.mcap is None else {"mcap": str(args.mcap)}),
     }

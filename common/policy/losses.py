@@ -21,9 +21,18 @@ def mse_constant(pixels: int, probability: float = MSE_PROBABILITY) -> float:
     return 0.5 * math.log(probability * (pixels - 1) / (1.0 - probability))
 
 
-def summed_probability_loss(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Per row, -log of the softmax probability summed over the mask: (B, ...) logits, bool mask -> (B,)."""
+def summed_probability_loss(logits: torch.Tensor, mask: torch.Tensor, dropout: float = 0.0) -> torch.Tensor:
+    """Per row, -log of the softmax probability summed over the mask: (B, ...) logits, bool mask -> (B,).
+
+    With `dropout` (training only), each pixel's unnormalised probability is dropped with that chance,
+    as ltron-torch does (the 1/(1-p) rescaling cancels in the ratio). A row whose mask would lose every
+    pixel keeps all its pixels: its loss would be -log 0 (ltron-torch does not say what it does there).
+    """
     flat, hit = logits.flatten(1), mask.flatten(1)
+    if dropout:
+        kept = torch.rand(flat.shape, device=flat.device) >= dropout
+        kept |= ~(kept & hit).any(dim=1, keepdim=True)
+        flat = flat.masked_fill(~kept, -math.inf)
     on_mask = flat.masked_fill(~hit, -math.inf).logsumexp(dim=1)
     return flat.logsumexp(dim=1) - on_mask
 
@@ -80,13 +89,24 @@ def _pixel_hit(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return mask.flatten(1).gather(1, best[:, None]).squeeze(1)
 
 
-def policy_loss(logits: HeadLogits, batch: PolicyBatch, cursor: CursorLoss = CursorLoss.SUMMED) -> LossOutput:
+def policy_loss(
+    logits: HeadLogits,
+    batch: PolicyBatch,
+    cursor: CursorLoss = CursorLoss.SUMMED,
+    cursor_dropout: float = 0.0,
+) -> LossOutput:
     """Losses of the network's logits against the batch's expert labels.
 
     Each head counts only on the rows whose expert mode reads it (mode: every row; rotation: ROTATE;
     translation: TRANSLATE; shape and colour: INSERT; button and click: the cursor modes; release:
-    ASSEMBLE), so the values of unread fields never matter.
+    ASSEMBLE), so the values of unread fields never matter. `cursor_dropout` is the summed-probability
+    loss's probability dropout (training only); the other cursor losses have none.
+
+    Raises:
+        ValueError: cursor dropout with a cursor loss other than the summed probability.
     """
+    if cursor_dropout and cursor != CursorLoss.SUMMED:
+        raise ValueError(f"cursor dropout applies to the summed-probability loss, not {cursor.value}")
     active = active_heads(batch.expert.mode)
     rows = len(batch)
     per_row: dict[str, torch.Tensor] = {}
@@ -100,7 +120,11 @@ def policy_loss(logits: HeadLogits, batch: PolicyBatch, cursor: CursorLoss = Cur
         gate = active[:, HEADS.index(name)]
         # Inactive rows may carry empty masks (summed: -log 0 = inf); give them a harmless target.
         safe = torch.where(gate[:, None, None], mask, torch.ones_like(mask))
-        per_row[name] = CURSOR_LOSSES[cursor](head_logits, safe)
+        per_row[name] = (
+            summed_probability_loss(head_logits, safe, cursor_dropout)
+            if cursor_dropout
+            else CURSOR_LOSSES[cursor](head_logits, safe)
+        )
         hits[name] = _pixel_hit(head_logits, mask)
     total = logits.click.new_zeros(())
     losses: dict[str, torch.Tensor] = {}
@@ -118,6 +142,6 @@ def policy_loss(logits: HeadLogits, batch: PolicyBatch, cursor: CursorLoss = Cur
     return LossOutput(total, losses, accuracy, counts)
 
 
-def compute_loss(model: InstructioNet, batch: PolicyBatch) -> LossOutput:
+def compute_loss(model: InstructioNet, batch: PolicyBatch, cursor_dropout: float = 0.0) -> LossOutput:
     """Teacher-forced forward pass and `policy_loss` with the model's configured cursor loss."""
-    return policy_loss(model(batch.obs, batch.expert), batch, model.config.cursor_loss)
+    return policy_loss(model(batch.obs, batch.expert), batch, model.config.cursor_loss, cursor_dropout)

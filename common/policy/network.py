@@ -268,7 +268,14 @@ class InstructioNet(nn.Module):
         return dense[rows, :, click[:, 0], click[:, 1]]
 
     def forward(self, obs: ObsTensors, teacher: Choices) -> HeadLogits:
-        """Every head's logits, each head conditioned on the teacher's values of the earlier ones."""
+        """Every head's logits, each head conditioned on the teacher's values of the earlier ones.
+
+        The dense decoders run only on the rows whose mode reads their cursor (click: the cursor modes,
+        release: ASSEMBLE); the other rows' pixel logits are zeros, which no loss reads (the losses
+        mask every head to the rows whose mode reads it), so the gradients are those of running them
+        on every row. On RC-2 expert data that is about a third of the rows for the click and a tenth
+        for the release decoder, and the decoders are most of a training step.
+        """
         feature, taps = self.encode(obs)
         gates = active_heads(teacher.mode)
         discrete = {"mode": self.heads["mode"](feature)}
@@ -276,12 +283,20 @@ class InstructioNet(nn.Module):
         for index, name in enumerate(PARAMETERS, start=1):
             discrete[name] = self.heads[name](feature)
             feature = self._condition(feature, name, getattr(teacher, name), gates[:, index].float())
-        click_dense = self.click_decoder(taps)
-        click = self._pixel_logits(self.click_query(feature), click_dense)
-        if self.config.conditional:
-            click_gate = gates[:, HEADS.index("click"), None].float()
-            feature = feature + click_gate * self.click_embed(self._click_feature(click_dense, teacher.click))
-        release = self._pixel_logits(self.release_query(feature), self.release_decoder(taps))
+        size = self.config.image_size
+        click = feature.new_zeros(feature.shape[0], size, size)
+        release = feature.new_zeros(feature.shape[0], size, size)
+        rows = gates[:, HEADS.index("click")].nonzero().squeeze(1)
+        if rows.numel():
+            dense = self.click_decoder([tap[rows] for tap in taps])
+            click = click.index_put((rows,), self._pixel_logits(self.click_query(feature[rows]), dense))
+            if self.config.conditional:
+                clicked = self.click_embed(self._click_feature(dense, teacher.click[rows]))
+                feature = feature.index_put((rows,), feature[rows] + clicked)
+        rows = gates[:, HEADS.index("release")].nonzero().squeeze(1)
+        if rows.numel():
+            dense = self.release_decoder([tap[rows] for tap in taps])
+            release = release.index_put((rows,), self._pixel_logits(self.release_query(feature[rows]), dense))
         return HeadLogits(discrete, click, release)
 
     def choose(self, obs: ObsTensors, *, sample: bool, generator: torch.Generator | None = None) -> Choices:

@@ -34,6 +34,13 @@ class TrainConfig:
         env: BreakAndMakeEnv options (camera_motion, selective_modification, max_steps, ...).
         seed: seeds the pool, the sampling and the model's initialisation.
         eval_episodes: held-out test episodes `instructionet eval` runs by default.
+        expert_warmup_frames: the first env steps of the run are acted by the expert alone (paper: the
+            first 32K steps), whatever alpha says.
+        truncate_unchanged: training episodes end after this many steps without a scene change
+            (LTRON's training envs: 6; None: never); evaluation envs never do.
+        cursor_dropout: dropout on the unnormalised cursor probabilities in the summed-probability
+            loss (ltron-torch: 0.5); 0 turns it off.
+        eval_sample: held-out evaluation samples every head (the paper), else takes the argmax.
     """
 
     dataset: str = "rc-2"
@@ -55,6 +62,10 @@ class TrainConfig:
     env: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     eval_episodes: int = 100
+    expert_warmup_frames: int = 0
+    truncate_unchanged: int | None = None
+    cursor_dropout: float = 0.0
+    eval_sample: bool = True
 
     def __post_init__(self) -> None:
         for name in (
@@ -73,6 +84,24 @@ class TrainConfig:
             raise TrainConfigError("learning rates must be > 0")
         if self.seed < 0:
             raise TrainConfigError(f"seed must be >= 0, got {self.seed}")
+        if self.expert_warmup_frames < 0:
+            raise TrainConfigError(f"expert_warmup_frames must be >= 0, got {self.expert_warmup_frames}")
+        if self.truncate_unchanged is not None and self.truncate_unchanged < 1:
+            raise TrainConfigError(f"truncate_unchanged must be >= 1 or None, got {self.truncate_unchanged}")
+        if not 0.0 <= self.cursor_dropout < 1.0:
+            raise TrainConfigError(f"cursor_dropout must be in [0, 1), got {self.cursor_dropout}")
+        cursor_loss = str(self.policy_overrides.get("cursor_loss", "summed"))
+        if self.cursor_dropout and cursor_loss != "summed":
+            raise TrainConfigError(
+                f"cursor_dropout applies to the summed-probability cursor loss, not {cursor_loss!r}"
+            )
+
+    @property
+    def train_env(self) -> dict[str, Any]:
+        """The env options of training envs: `env`, with the truncation of unchanged episodes."""
+        if self.truncate_unchanged is None or "max_steps_unchanged" in self.env:
+            return dict(self.env)
+        return {**self.env, "max_steps_unchanged": self.truncate_unchanged}
 
     @property
     def samples_per_insert(self) -> float:
@@ -107,6 +136,9 @@ def _paper(dataset: str, frames: int, steps: int, samples: int, replay: int, cut
         replay_size=replay,
         lr_cut_frames=cut,
         env={"max_steps": 2048} if dataset == "rc-v" else {},
+        expert_warmup_frames=32768,
+        truncate_unchanged=6,
+        cursor_dropout=0.5,
     )
 
 
@@ -126,8 +158,9 @@ PRESETS: dict[str, TrainConfig] = {
 # The paper's ablations, on RC-2 (table 3): each changes one thing of the rc2 preset.
 PRESETS |= {
     "rc2-bc": replace(PRESETS["rc2"], alpha=1.0),
-    "rc2-bce": replace(PRESETS["rc2"], policy_overrides={"cursor_loss": "bce"}),
-    "rc2-mse": replace(PRESETS["rc2"], policy_overrides={"cursor_loss": "mse"}),
+    # The probability dropout belongs to the summed-probability loss; the other cursor losses have none.
+    "rc2-bce": replace(PRESETS["rc2"], policy_overrides={"cursor_loss": "bce"}, cursor_dropout=0.0),
+    "rc2-mse": replace(PRESETS["rc2"], policy_overrides={"cursor_loss": "mse"}, cursor_dropout=0.0),
     "rc2-cut": replace(PRESETS["rc2"], policy_overrides={"conditional": False}),
     "rc2-selective": replace(
         PRESETS["rc2"], policy_overrides={"recolor": True}, env={"selective_modification": True}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import statistics
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -100,6 +101,34 @@ def table(results: Sequence[EpisodeResult]) -> dict[str, float]:
     """The paper's table row: the mean of each metric over episodes, and the episode count."""
     row = {name: round(statistics.fmean(r.scores[name] for r in results), 4) for name in METRICS}
     return {**row, "episodes": len(results)}
+
+
+def intervals(results: Sequence[EpisodeResult], level: float = 0.95) -> dict[str, list[float]]:
+    """Per metric, the Student-t interval of its mean over episodes: `<metric>_ci95` -> [low, high].
+
+    Episodes are few (tens), so the interval is t's, not the normal's. One episode has no spread to
+    measure: its interval is [score, score], which says nothing about the mean (run more episodes).
+    """
+    from scipy import stats
+
+    found = {}
+    for name in METRICS:
+        values = [r.scores[name] for r in results]
+        mean = statistics.fmean(values)
+        half = 0.0
+        if len(values) > 1:
+            spread = statistics.stdev(values) / math.sqrt(len(values))
+            half = float(stats.t.ppf(0.5 + level / 2, len(values) - 1)) * spread
+        found[f"{name}_ci{round(100 * level)}"] = [round(mean - half, 4), round(mean + half, 4)]
+    return found
+
+
+def endings(results: Sequence[EpisodeResult]) -> dict[str, int]:
+    """How the episodes ended: by the agent's own end of the make phase, or by truncation."""
+    return {
+        "ended_by_agent": sum(r.terminated for r in results),
+        "truncated": sum(r.truncated for r in results),
+    }
 
 
 def write_csv(results: Sequence[EpisodeResult], path: str | Path) -> None:

@@ -25,7 +25,7 @@ from common.policy.network import InstructioNet
 from common.policy.weights import to_weights
 from common.train import checkpoint
 from common.train.checkpoint import write_atomic
-from common.train.config import TrainConfig
+from common.train.config import TrainConfig, TrainConfigError
 from common.train.model import policy_config_for
 from common.wire.messages import SampleBatch, Weights
 
@@ -171,7 +171,7 @@ class LearnerCore:
             torch.autocast("cuda", dtype=torch.bfloat16) if self.device.type == "cuda" else nullcontext()
         )
         with autocast:
-            out = compute_loss(self.model, policy_batch)
+            out = compute_loss(self.model, policy_batch, self.config.cursor_dropout)
         self.optimizer.zero_grad(set_to_none=True)
         out.total.backward()
         norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
@@ -251,7 +251,11 @@ class LearnerCore:
                 f"{where}: not a {self.kind} checkpoint (a {body.kind} one); "
                 f"give the {self.kind} its own folder"
             )
-        if body.train_config != self.config.as_dict():
+        try:
+            same = TrainConfig.from_dict(body.train_config) == self.config
+        except TrainConfigError:  # a field this version does not know
+            same = False
+        if not same:
             raise checkpoint.CheckpointError(
                 f"{where}: a checkpoint of another training config (preset {body.preset!r}, not "
                 f"{self.preset!r} as asked); use another --dir or --out to start afresh"

@@ -65,7 +65,7 @@ class Trainer:
                 renderer=None if renderer is None else renderer(),
                 dataset=config.dataset,
                 split="train",
-                **config.env,
+                **config.train_env,
             )
             for _ in range(config.envs)
         ]
@@ -94,6 +94,8 @@ class Trainer:
         start, taken = time.perf_counter(), 0
         expert_seconds = 0.0
         while taken < steps:
+            warming = self._own["frames"] + taken < self.config.expert_warmup_frames
+            self.behaviour.alpha = 1.0 if warming else self.config.alpha
             for step in self.pool.tick(self.behaviour):
                 assert step.expert is not None  # the pool labels every state
                 self.replay.insert(*transition_from_step(step))

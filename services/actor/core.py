@@ -39,6 +39,8 @@ class ActorCore:
         unit: "step" (a coin per action, the paper) or "episode" (a coin per episode of each env).
         batch_size: transitions per batch.
         device: where the learned policy runs.
+        warmup_steps: this actor's first steps are the expert's alone (the preset's
+            `expert_warmup_frames`, counted per actor: N actors warm up on N times as many frames).
     """
 
     def __init__(
@@ -50,12 +52,15 @@ class ActorCore:
         unit: str = "step",
         batch_size: int = 64,
         device: torch.device | str = "cpu",
+        warmup_steps: int = 0,
     ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.pool = pool
         self.outbox = outbox
         self.mixture = Mixture(alpha, ExpertPolicy(), unit=unit)
+        self.alpha = alpha
+        self.warmup_steps = warmup_steps
         self.learned: LearnedPolicy | None = None
         self.batch_size = batch_size
         self.device = torch.device(device)
@@ -73,6 +78,7 @@ class ActorCore:
         if self.outbox.full:
             return Tick([], [])
         now = time.monotonic() if now is None else now
+        self.mixture.alpha = 1.0 if self.steps < self.warmup_steps else self.alpha
         steps = self.pool.tick(self.mixture)
         self.mixture.restart([slot for slot, step in enumerate(steps) if step.last])
         batches = []

@@ -29,12 +29,19 @@ def run(config: ActorConfig) -> None:
     run_name, unit = config.bus.run, config.mixture
     actor_run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     pool = EnvPool(
-        [BreakAndMakeEnv(dataset=train.dataset, split="train", **train.env) for _ in range(envs)], seed=seed
+        [BreakAndMakeEnv(dataset=train.dataset, split="train", **train.train_env) for _ in range(envs)],
+        seed=seed,
     )
     try:
         outbox = Outbox(actor_run_id, max_pending=config.max_pending)
         core = ActorCore(
-            pool, outbox, alpha=alpha, unit=unit, batch_size=config.batch_size, device=config.device
+            pool,
+            outbox,
+            alpha=alpha,
+            unit=unit,
+            batch_size=config.batch_size,
+            device=config.device,
+            warmup_steps=train.expert_warmup_frames,
         )
         metrics = ActorMetrics()
         with Host(config.bus, config.service, metrics.registry) as host:

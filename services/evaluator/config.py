@@ -25,7 +25,7 @@ class EvaluatorConfig:
             often; the paper's table uses more (the preset's eval_episodes, `instructionet eval`).
         every: evaluate every V-th policy version.
         dataset: evaluate on this dataset (None: the preset's).
-        sample: sample every head (False: argmax).
+        sample: sample every head, as the paper evaluates (`--argmax` turns it off).
         labels: the expert labels every state it sees in the MCAP logs (`--no-labels` turns it off).
         device: "auto" (CUDA if there is one), "cpu" or "cuda".
         threads: torch threads (on shared CPU cores more threads were measured slower).
@@ -41,7 +41,7 @@ class EvaluatorConfig:
     episodes: int = 5
     every: int = 1
     dataset: str | None = None
-    sample: bool = False
+    sample: bool = field(default=True, metadata=flag("--argmax"))
     labels: bool = field(default=True, metadata=flag("--no-labels"))
     device: str = DEVICES[0]
     threads: int = 1

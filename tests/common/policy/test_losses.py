@@ -181,3 +181,25 @@ def test_every_cursor_loss_trains_end_to_end(wire: TransitionBatch, cursor: Curs
     out.total.backward()
     assert torch.isfinite(out.total)
     assert all(p.grad is not None for p in model.click_decoder.parameters())
+
+
+def test_cursor_dropout_drops_pixels_but_never_a_whole_mask() -> None:
+    torch.manual_seed(0)
+    logits = torch.randn(64, 8, 8)
+    mask = torch.zeros(64, 8, 8, dtype=torch.bool)
+    mask[:, 2, 3] = True  # one pixel: dropped half the time, which must not make the loss infinite
+    mask[:32, 5, 5] = True
+    plain = summed_probability_loss(logits, mask)
+    assert torch.equal(summed_probability_loss(logits, mask, 0.0), plain)
+    dropped = summed_probability_loss(logits, mask, 0.5)
+    assert torch.isfinite(dropped).all() and not torch.allclose(dropped, plain)
+    # Dropping pixels off the mask raises the mask's share: on average the loss falls.
+    assert dropped.mean() < plain.mean()
+
+
+def test_cursor_dropout_is_for_the_summed_probability_loss_only(wire: TransitionBatch) -> None:
+    config = preset("tiny", cursor_loss=CursorLoss.BCE)
+    batch = collate(wire.transitions[:4], wire.instructions, config)
+    logits = InstructioNet(config)(batch.obs, batch.expert)
+    with pytest.raises(ValueError, match="summed-probability loss, not bce"):
+        policy_loss(logits, batch, CursorLoss.BCE, cursor_dropout=0.5)

@@ -9,9 +9,20 @@ import torch
 
 from common.env.spaces import Mode
 from common.errors import PolicyError
+from common.policy.batch import collate
 from common.policy.config import PRESETS, PolicyConfig, preset
-from common.policy.network import Choices, InstructioNet, parameter_count
+from common.policy.losses import policy_loss
+from common.policy.network import (
+    HEADS,
+    PARAMETERS,
+    Choices,
+    HeadLogits,
+    InstructioNet,
+    active_heads,
+    parameter_count,
+)
 from common.policy.obs import ObsTensors
+from common.wire.messages import TransitionBatch
 
 
 def random_obs(config: PolicyConfig, batch: int) -> ObsTensors:
@@ -124,7 +135,9 @@ def test_the_cut_flag_removes_every_link(changed: str) -> None:
     obs = random_obs(config, 1)
     before = outputs(model, obs, teacher([Mode.ASSEMBLE]))
     after = outputs(model, obs, EARLIER[changed])
-    assert all(torch.equal(before[head], after[head]) for head in before)
+    # DISASSEMBLE reads no release, so its release logits are not computed (zeros): compare the rest.
+    heads = [head for head in before if changed != "mode" or head != "release"]
+    assert all(torch.equal(before[head], after[head]) for head in heads)
 
 
 def test_without_links_no_gradient_reaches_the_choice_embeddings() -> None:
@@ -166,3 +179,51 @@ def test_sampling_follows_the_generator() -> None:
     first, again, other = draw(1), draw(1), draw(2)
     assert all(torch.equal(getattr(first, k), getattr(again, k)) for k in vars(first))
     assert not all(torch.equal(getattr(first, k), getattr(other, k)) for k in vars(first))
+
+
+def _every_row(model: InstructioNet, obs: ObsTensors, teacher: Choices) -> HeadLogits:
+    """The teacher-forced logits with both dense decoders run on every row (what `forward` avoids)."""
+    feature, taps = model.encode(obs)
+    gates = active_heads(teacher.mode)
+    discrete = {"mode": model.heads["mode"](feature)}
+    feature = model._condition(feature, "mode", teacher.mode, gates[:, 0].float())
+    for index, name in enumerate(PARAMETERS, start=1):
+        discrete[name] = model.heads[name](feature)
+        feature = model._condition(feature, name, getattr(teacher, name), gates[:, index].float())
+    dense = model.click_decoder(taps)
+    click = model._pixel_logits(model.click_query(feature), dense)
+    if model.config.conditional:
+        gate = gates[:, HEADS.index("click"), None].float()
+        feature = feature + gate * model.click_embed(model._click_feature(dense, teacher.click))
+    release = model._pixel_logits(model.release_query(feature), model.release_decoder(taps))
+    return HeadLogits(discrete, click, release)
+
+
+@pytest.mark.parametrize("conditional", [True, False])
+def test_decoders_on_the_rows_that_read_them_give_the_full_gradients(
+    wire: TransitionBatch, conditional: bool
+) -> None:
+    torch.manual_seed(0)
+    config = preset("tiny", conditional=conditional)
+    model = InstructioNet(config).double()  # float64, so that summation order cannot hide a difference
+    batch = collate(wire.transitions, wire.instructions, config)
+    obs = replace(batch.obs, image=batch.obs.image.double(), target_image=batch.obs.target_image.double())
+    batch = replace(batch, obs=obs)
+    modes = set(batch.expert.mode.tolist())
+    assert Mode.ASSEMBLE in modes and Mode.INSERT in modes  # rows with and without each cursor
+    grads = []
+    for logits in (model(batch.obs, batch.expert), _every_row(model, batch.obs, batch.expert)):
+        model.zero_grad()
+        loss = policy_loss(logits, batch, config.cursor_loss)
+        loss.total.backward()
+        grads.append(
+            (
+                loss.total.detach(),
+                {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None},
+            )
+        )
+    (rows_loss, rows_grads), (full_loss, full_grads) = grads
+    torch.testing.assert_close(rows_loss, full_loss, rtol=0, atol=1e-12)
+    assert rows_grads.keys() == full_grads.keys()
+    for name, grad in full_grads.items():  # measured: at most 6e-14 apart
+        torch.testing.assert_close(rows_grads[name], grad, rtol=0, atol=1e-10, msg=name)

@@ -11,7 +11,7 @@ from common.policy.act import LearnedPolicy
 from common.policy.config import preset
 from common.policy.network import InstructioNet
 from common.rollout.policy import ExpertPolicy
-from common.train.evaluate import evaluate, table, write_csv
+from common.train.evaluate import EpisodeResult, endings, evaluate, intervals, table, write_csv
 from tests.fakes import FakeRenderer
 
 
@@ -50,3 +50,20 @@ def test_expert_instructions_let_the_expert_break_and_the_policy_make() -> None:
         renderer=FakeRenderer(),
     )
     assert results[0].steps > 4  # the expert's break phase ran (2 bricks: removals, pushes, phase)
+
+
+def _results(scores: list[float], terminated: list[bool]) -> list[EpisodeResult]:
+    return [
+        EpisodeResult(i, 10, done, not done, {"f1b": s, "f1e": s, "f1a": s, "aed": 1 - s})
+        for i, (s, done) in enumerate(zip(scores, terminated, strict=True))
+    ]
+
+
+def test_intervals_are_students_t_around_each_mean() -> None:
+    results = _results([0.2, 0.4, 0.6, 0.8], [True, True, False, True])
+    found = intervals(results)
+    # mean 0.5, sd 0.25820, t(0.975, 3) = 3.18245: half-width 0.41085
+    assert found["f1b_ci95"] == [0.0891, 0.9109] and found["aed_ci95"] == [0.0891, 0.9109]
+    assert set(found) == {"f1b_ci95", "f1e_ci95", "f1a_ci95", "aed_ci95"}
+    assert intervals(_results([0.3], [True]))["f1a_ci95"] == [0.3, 0.3]
+    assert endings(results) == {"ended_by_agent": 3, "truncated": 1}

@@ -168,3 +168,31 @@ def test_a_checkpoint_of_an_unknown_schema_is_refused_by_name(tmp_path: Path) ->
     torch.save({"format": 1, "model": {}, "kind": "mystery"}, tmp_path / checkpoint.WEIGHTS)
     with pytest.raises(checkpoint.CheckpointError, match="format 1 \\(Trainer or learner\\) schema"):
         load_policy(tmp_path)
+
+
+def test_the_papers_protocol_settings_reach_the_run(tmp_path: Path) -> None:
+    config = _config(alpha=0.0, expert_warmup_frames=16, truncate_unchanged=6)
+    assert config.train_env == {"max_steps_unchanged": 6} and config.env == {}
+    trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
+    assert all(env.config.max_steps_unchanged == 6 for env in trainer.envs)  # training envs only
+    trainer.collect(8)
+    assert trainer.behaviour.alpha == 1.0  # warming up: the expert acts whatever alpha says
+    trainer.collect(8)
+    trainer.collect(8)
+    assert trainer.behaviour.alpha == 0.0 and trainer.counters["frames"] >= 24
+    trainer.close()
+    paper = train_preset("rc2")
+    assert (paper.expert_warmup_frames, paper.truncate_unchanged, paper.cursor_dropout) == (32768, 6, 0.5)
+    assert paper.eval_sample and train_preset("rc2-bce").cursor_dropout == 0.0
+
+
+def test_protocol_settings_out_of_range_are_named() -> None:
+    for field, value, message in (
+        ("expert_warmup_frames", -1, "expert_warmup_frames must be >= 0"),
+        ("truncate_unchanged", 0, "truncate_unchanged must be >= 1"),
+        ("cursor_dropout", 1.0, r"cursor_dropout must be in \[0, 1\)"),
+    ):
+        with pytest.raises(TrainConfigError, match=message):
+            train_preset("rc2-cpu", **{field: value})
+    with pytest.raises(TrainConfigError, match="summed-probability cursor loss, not 'bce'"):
+        train_preset("rc2-cpu", cursor_dropout=0.5, policy_overrides={"cursor_loss": "bce"})

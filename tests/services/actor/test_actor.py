@@ -77,6 +77,15 @@ def test_the_expert_acts_until_weights_come_then_newer_ones_are_swapped_in() -> 
     assert versions[:2] == [0, 0] and set(versions[2:]) == {2}  # the first tick acted before any weights
 
 
+def test_the_expert_alone_acts_for_the_warm_up_steps_then_alpha_holds() -> None:
+    core = ActorCore(_pool(2), Outbox("a", max_pending=10_000), alpha=0.25, warmup_steps=4)
+    core.tick(now=0.0)
+    assert core.steps == 2 and core.mixture.alpha == 1.0
+    core.tick(now=0.0)
+    core.tick(now=0.0)  # steps 4 and 5: past the warm-up
+    assert core.steps == 6 and core.mixture.alpha == 0.25
+
+
 def test_weights_of_another_config_build_a_new_model_and_broken_ones_are_refused() -> None:
     core = ActorCore(_pool(1), Outbox("a"), alpha=0.0)
     core.load_weights(to_weights(InstructioNet(preset("tiny")), "l", 1))

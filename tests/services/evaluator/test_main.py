@@ -45,7 +45,7 @@ def test_the_evaluator_reports_a_version_and_logs_episodes_that_replay(
         )
         processes.append(evaluator)
         started = first_line(evaluator, re.escape("evaluator evaluator: run")).string
-        assert "1 episodes (argmax, expert labels) every 1 versions" in started
+        assert "1 episodes (sampled, expert labels) every 1 versions" in started
         learner = ZenohBus(connect=[endpoint])
         reports: list[EvalReport] = []
         got = threading.Event()
