@@ -41,6 +41,8 @@ class TrainConfig:
         cursor_dropout: dropout on the unnormalised cursor probabilities in the summed-probability
             loss (ltron-torch: 0.5); 0 turns it off.
         eval_sample: held-out evaluation samples every head (the paper), else takes the argmax.
+        heldout_states: expert states of test scenes the held-out probe holds (0: no probe); its
+            per-head accuracies are logged every epoch (the Trainer) or publication (the learner).
     """
 
     dataset: str = "rc-2"
@@ -66,6 +68,7 @@ class TrainConfig:
     truncate_unchanged: int | None = None
     cursor_dropout: float = 0.0
     eval_sample: bool = True
+    heldout_states: int = 256
 
     def __post_init__(self) -> None:
         for name in (
@@ -86,6 +89,8 @@ class TrainConfig:
             raise TrainConfigError(f"seed must be >= 0, got {self.seed}")
         if self.expert_warmup_frames < 0:
             raise TrainConfigError(f"expert_warmup_frames must be >= 0, got {self.expert_warmup_frames}")
+        if self.heldout_states < 0:
+            raise TrainConfigError(f"heldout_states must be >= 0, got {self.heldout_states}")
         if self.truncate_unchanged is not None and self.truncate_unchanged < 1:
             raise TrainConfigError(f"truncate_unchanged must be >= 1 or None, got {self.truncate_unchanged}")
         if not 0.0 <= self.cursor_dropout < 1.0:

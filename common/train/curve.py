@@ -1,4 +1,4 @@
-"""The learning-curve PNG of a run: loss and rollout scores against env frames, from log.jsonl."""
+"""The learning-curve PNG of a run: loss, held-out accuracy and rollout scores against env frames."""
 
 from __future__ import annotations
 
@@ -13,35 +13,49 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def plot_curve(log: str | Path, out: str | Path, title: str = "") -> None:
-    """Two panels: training loss (total and per head), and the rollouts' F1b/F1a and share given up."""
+    """Two panels: training loss (total and per head); held-out accuracy per head and rollout scores.
+
+    `log` is a Trainer's log.jsonl (a line per epoch) or a learner's (a line per publication).
+    """
     records = [
         json.loads(line) for line in Path(log).read_text(encoding="utf-8").splitlines() if line.strip()
     ]
     if not records:
         return
-    frames = [r["frames"] for r in records]
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    top.plot(frames, [r["loss"] for r in records], label="total", color="black", linewidth=2)
+    trained = [r for r in records if "loss" in r]  # a learner's first line is its initial weights
+    top.plot(
+        [r["frames"] for r in trained],
+        [r["loss"] for r in trained],
+        label="total",
+        color="black",
+        linewidth=2,
+    )
     for head in ("mode", "click", "release", "shape", "color", "rotation", "translation"):
-        values = [r.get(f"loss/{head}") for r in records]
-        if any(v for v in values):
-            top.plot(frames, [v or 0.0 for v in values], label=head, linewidth=1)
+        points = [(r["frames"], r[f"loss/{head}"]) for r in trained if f"loss/{head}" in r]
+        if points:
+            top.plot(*zip(*points, strict=True), label=head, linewidth=1)
     top.set_yscale("log")
     top.set_ylabel("training loss")
     top.legend(fontsize=7, ncol=4)
+    for head in ("mode", "color", "shape", "rotation", "click", "release"):
+        points = [
+            (r["frames"], r[f"heldout/accuracy/{head}"]) for r in records if f"heldout/accuracy/{head}" in r
+        ]
+        if points:
+            bottom.plot(*zip(*points, strict=True), label=f"held-out {head}", linewidth=1)
     for name in ("rollout_f1b", "rollout_f1a", "rollout_gave_up"):
         points = [(r["frames"], r[name]) for r in records if name in r]
         if points:
-            bottom.plot(*zip(*points, strict=True), label=name.removeprefix("rollout_"), marker=".")
+            bottom.plot(*zip(*points, strict=True), label=name.replace("_", " "), marker=".")
     bottom.set_ylim(0, 1.02)
     bottom.set_xlabel("env frames")
-    bottom.set_ylabel("training rollouts (alpha mixture)")
+    bottom.set_ylabel("held-out accuracy (test scenes);\ntraining rollouts (alpha mixture)", fontsize=8)
     bottom.legend(fontsize=7)
     last = records[-1]
+    seconds = last["wall_seconds"] if "wall_seconds" in last else sum(r["epoch_seconds"] for r in records)
     fig.suptitle(
-        f"{title}\n{last['frames']} frames, {last['samples']} samples, "
-        f"{sum(r['epoch_seconds'] for r in records) / 60:.1f} min",
-        fontsize=9,
+        f"{title}\n{last['frames']} frames, {last['samples']} samples, {seconds / 60:.1f} min", fontsize=9
     )
     fig.tight_layout()
     fig.savefig(out, dpi=100)

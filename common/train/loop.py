@@ -20,6 +20,7 @@ from common.rollout.policy import Mixture
 from common.rollout.pool import EnvPool
 from common.train.config import TrainConfig
 from common.train.learner import LearnerCore
+from common.train.probe import HeldOutProbe
 from common.train.replay import ReplayStore
 from common.train.transitions import transition_from_step
 
@@ -69,6 +70,7 @@ class Trainer:
             )
             for _ in range(config.envs)
         ]
+        self.probe = HeldOutProbe(config, config.heldout_states, renderer) if config.heldout_states else None
         self.policy = LearnedPolicy(self.model, self.core.device, sample=True)
         self.behaviour = Mixture(config.alpha, self.policy)
         self.pool = EnvPool(self.envs, seed=config.seed)
@@ -138,6 +140,7 @@ class Trainer:
             "replay_size": len(self.replay),
             **rollout,
             **training,
+            **({} if self.probe is None else self.probe.measure(self.model)),
             "episodes_ended": len(ended),
         }
         for name in ("f1b", "f1e", "f1a", "aed", "gave_up"):

@@ -18,6 +18,7 @@ from common.errors import InstructioNetError
 from services.config import to_argv
 from services.launcher.plan import HOST, Process, UpConfig, plan
 from services.launcher.progress import Progress, scrape
+from services.learner.config import LOG
 from services.signals import stop_on_signals
 
 STOP_ORDER = ("actor", "evaluator", "learner", "replay", "router")
@@ -150,6 +151,36 @@ class Launcher:
             log.close()
         return status
 
+    def _learning(self) -> list[str]:
+        """The training loss at the run's first and last publication, and its curve as curve.png."""
+        log = self.config.out / "learner" / LOG
+        records = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+        trained = [r for r in records if "loss" in r]
+        if not trained:
+            return ["no training step logged yet (the learner writes learner/log.jsonl at each publication)"]
+        from common.train.curve import plot_curve
+
+        curve = self.config.out / "curve.png"
+        plot_curve(
+            log, curve, title=f"instructionet up, preset {self.config.preset}, {self.config.actors} actor(s)"
+        )
+        first, last = trained[0], trained[-1]
+
+        def held(record: dict[str, float]) -> str:
+            found = [
+                f"{h} {record[f'heldout/accuracy/{h}']:.2f}"
+                for h in ("mode", "color")
+                if f"heldout/accuracy/{h}" in record
+            ]
+            return f" (held-out accuracy {', '.join(found)})" if found else ""
+
+        return [
+            f"training loss: {first['loss']:.3f} at step {first['train_steps']} (v{first['policy_version']})"
+            f"{held(first)} -> {last['loss']:.3f} at step {last['train_steps']} (v{last['policy_version']})"
+            f"{held(last)}",
+            f"curve:       {curve} (from {log})",
+        ]
+
     def summary(self) -> str:
         """The evaluations so far as a table, and where the run's files are."""
         out = self.config.out
@@ -167,6 +198,7 @@ class Launcher:
                 )
         else:
             lines.append("no evaluation finished yet (the evaluator writes eval/results.csv)")
+        lines += self._learning()
         mcaps = sorted((out / "eval" / "mcap").glob("*.mcap"))
         lines += [
             f"logs:        {out / 'logs'}/ (one per service)",

@@ -51,6 +51,9 @@ class Progress:
             "train_steps": total(learner, "inet_learner_train_steps_total"),
             "samples": total(learner, "inet_learner_samples_total"),
             "policy_version": total(learner, "inet_learner_policy_version"),
+            "loss": total(learner, "inet_learner_loss", head="total"),
+            "heldout_mode": total(learner, "inet_learner_heldout_accuracy", head="mode"),
+            "heldout_color": total(learner, "inet_learner_heldout_accuracy", head="color"),
             "actors_alive": total(learner, "inet_actors_alive"),
             "evaluated_version": total(evaluator, "inet_evaluator_policy_version"),
             "eval_f1b": total(evaluator, "inet_evaluator_score", metric="f1b"),
@@ -77,6 +80,8 @@ class Progress:
             f"train steps {get('train_steps')}"
             + (f" ({rates['samples']:.0f} samples/s)" if "samples" in rates else ""),
             f"policy v{get('policy_version')}",
+            f"loss {get('loss', '{:.3f}')}",
+            f"held-out acc mode {get('heldout_mode', '{:.2f}')} colour {get('heldout_color', '{:.2f}')}",
             f"actors alive {get('actors_alive')}",
         ]
         if "evaluated_version" in figures:

@@ -9,6 +9,9 @@ from typing import ClassVar
 
 from services.config import DEFAULT_PRESET, DEVICES, BusConfig, ServiceConfig, flag, key_chunk
 
+LOG = "log.jsonl"
+"""The learner's folder's log: one JSON line per publication (its learning curve)."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class LearnerConfig:

@@ -6,6 +6,7 @@ import torch
 
 from common.train.config import train_preset
 from common.train.learner import LearnerCore
+from common.train.probe import HeldOutProbe
 from services.host import Host
 from services.learner.config import LearnerConfig
 from services.learner.metrics import LearnerMetrics
@@ -20,8 +21,10 @@ def run(config: LearnerConfig) -> None:
     """
     torch.set_num_threads(config.threads)
     name, run_name, folder = config.name, config.bus.run, config.folder
+    train = train_preset(config.preset)
+    probe = HeldOutProbe(train, train.heldout_states) if train.heldout_states else None  # EGL renders it
     core = LearnerCore(
-        train_preset(config.preset),
+        train,
         folder,
         preset=config.preset,
         device=config.device,
@@ -32,7 +35,15 @@ def run(config: LearnerConfig) -> None:
     metrics = LearnerMetrics()
     with Host(config.bus, config.service, metrics.registry) as host:
         service = host.closing(
-            LearnerService(host.bus, run_name, core, name=name, batch_size=config.batch_size, metrics=metrics)
+            LearnerService(
+                host.bus,
+                run_name,
+                core,
+                name=name,
+                batch_size=config.batch_size,
+                metrics=metrics,
+                probe=probe,
+            )
         )
         state = f"resumed at step {core.train_steps}" if core.resumed else "fresh"
         print(

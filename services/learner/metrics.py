@@ -13,7 +13,8 @@ LOSS_HEADS = ("total", *HEADS)
 class LearnerMetrics:
     """What the learner service exports; each service gets its own registry (no global state in tests).
 
-    Labels are bounded: `head` takes LOSS_HEADS, `reason` the codec's rejection reasons.
+    Labels are bounded: `head` takes LOSS_HEADS (HEADS for the held-out accuracy), `reason` the
+    codec's rejection reasons.
     """
 
     def __init__(self, registry: CollectorRegistry | None = None) -> None:
@@ -38,6 +39,12 @@ class LearnerMetrics:
         self.policy_lag = Gauge(
             "inet_learner_policy_lag_versions",
             "Versions between the newest published and those that acted in the last batch (mean)",
+            registry=r,
+        )
+        self.heldout_accuracy = Gauge(
+            "inet_learner_heldout_accuracy",
+            "Accuracy per head on the held-out probe (expert states of test scenes), at the last publication",
+            ["head"],
             registry=r,
         )
         self.actors_alive = Gauge("inet_actors_alive", "Actors whose liveliness token is present", registry=r)

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
 
 from common.errors import WireError
+from common.policy.network import HEADS
 from common.policy.weights import WEIGHTS_MAX_BYTES
 from common.train.learner import LearnerCore
+from common.train.probe import HeldOutProbe
 from common.wire import topics
 from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
 from common.wire.messages import SampleBatch, SampleRequest, WeightsAnnouncement
 from services.host import Rejections
+from services.learner.config import LOG
 from services.learner.metrics import LOSS_HEADS, LearnerMetrics
 
 log = logging.getLogger(__name__)
@@ -42,6 +46,7 @@ class LearnerService:
         query_timeout: seconds a sample query waits (longer than the replay's own wait, so that a
             rate-limited replay's answer is not lost on the way).
         backoff, max_backoff: the first and the longest wait after a round without a batch.
+        probe: measured at each publication into `heldout` and inet_learner_heldout_accuracy{head}.
     """
 
     def __init__(
@@ -56,6 +61,7 @@ class LearnerService:
         backoff: float = 0.5,
         max_backoff: float = 5.0,
         metrics: LearnerMetrics | None = None,
+        probe: HeldOutProbe | None = None,
     ) -> None:
         self.bus = bus
         self.run = run
@@ -76,6 +82,13 @@ class LearnerService:
         self.figures: dict[str, float] = {}
         """The last step's figures (loss, loss/HEAD, accuracy/HEAD, grad_norm, lr, policy_lag_versions)."""
         self.samples_per_second = 0.0
+        self.probe = probe
+        self._sums: dict[str, list[float]] = {}
+        """name -> [sum, steps that reported it] of the losses and accuracies since the last publication."""
+        self._frames = 0
+        self._started = time.monotonic()
+        self.heldout: dict[str, float] = {}
+        """The held-out probe's figures at the last publication (heldout/loss, heldout/accuracy/HEAD)."""
         self._rate_mark = (time.monotonic(), core.samples)
         self._actors: set[str] = set()
         self._actors_lock = threading.Lock()
@@ -124,6 +137,7 @@ class LearnerService:
             self.idle_rounds += 1
             return False
         self._export(figures, len(batch.transitions))
+        self._frames = batch.inserted_total
         if self.core.should_publish:
             self._publish()
         if self.core.should_checkpoint:
@@ -164,6 +178,29 @@ class LearnerService:
         self.metrics.weights_published.inc()
         self.metrics.policy_version.set(weights.policy_version)
         log.info("published policy version %d (%d bytes)", weights.policy_version, len(data))
+        if self.probe is not None:
+            self.heldout = self.probe.measure(self.core.model)
+        self._log(weights.policy_version)
+        if self.probe is not None:
+            for head in HEADS:
+                if f"heldout/accuracy/{head}" in self.heldout:
+                    self.metrics.heldout_accuracy.labels(head).set(self.heldout[f"heldout/accuracy/{head}"])
+
+    def _log(self, version: int) -> None:
+        """One line of `folder/log.jsonl` per publication: the means of the steps since the last one."""
+        record: dict[str, float] = {
+            "policy_version": version,
+            "train_steps": self.core.train_steps,
+            "samples": self.core.samples,
+            "frames": self._frames,
+            "wall_seconds": round(time.monotonic() - self._started, 3),
+            **{name: total / count for name, (total, count) in self._sums.items()},
+            **self.heldout,
+        }
+        self._sums = {}
+        self.core.folder.mkdir(parents=True, exist_ok=True)
+        with open(self.core.folder / LOG, "a", encoding="utf-8") as handle:
+            handle.write(json.dumps(record) + "\n")
 
     def _on_latest(self, payload: bytes) -> bytes:
         return self._latest
@@ -180,6 +217,11 @@ class LearnerService:
 
     def _export(self, figures: dict[str, float], samples: int) -> None:
         self.figures = figures
+        for name, value in figures.items():
+            if name == "loss" or name.startswith(("loss/", "accuracy/")):
+                found = self._sums.setdefault(name, [0.0, 0])
+                found[0] += value
+                found[1] += 1
         m = self.metrics
         m.train_steps.inc()
         m.samples.inc(samples)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import signal
 import subprocess
 import time
@@ -65,6 +66,13 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
         assert check.returncode == 0, (name, check.stdout, check.stderr)
         assert b"inet_bus_sent_bytes_total" in text and b"inet_bus_received_messages_total" in text, name
     assert "evaluations (" in printed and "MCAP:" in printed and str(out / "logs") in printed
+    # The learning shown: the loss at the first and the last publication, and the run's curve.
+    assert re.search(r"training loss: [0-9.]+ at step [0-9]+ \(v[0-9]+\).* -> [0-9.]+ at step", printed), (
+        printed
+    )
+    assert (out / "curve.png").stat().st_size > 1000
+    lines = [json.loads(line) for line in (out / "learner" / "log.jsonl").read_text().splitlines()]
+    assert len(lines) >= 3 and "heldout/accuracy/mode" in lines[-1] and "loss/color" in lines[-1]
     ports = json.loads((out / "ports.json").read_text())
     assert set(ports["metrics"]) == {"replay", "learner", "evaluator", "actor0", "actor1"}
 

@@ -18,7 +18,14 @@ pytestmark = pytest.mark.slow
 
 
 def _config(**overrides: object) -> TrainConfig:
-    small = {"envs": 2, "steps_per_epoch": 16, "samples_per_epoch": 32, "batch_size": 8, "replay_size": 500}
+    small = {
+        "envs": 2,
+        "steps_per_epoch": 16,
+        "samples_per_epoch": 32,
+        "batch_size": 8,
+        "replay_size": 500,
+        "heldout_states": 16,
+    }
     return train_preset("rc2-cpu", **{**small, **overrides})  # type: ignore[arg-type]
 
 
@@ -33,9 +40,15 @@ def test_epochs_log_checkpoint_and_plot(tmp_path: Path) -> None:
     records = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert [r["epochs"] for r in records] == [1, 2] and records[-1]["frames"] == 32
     assert records[-1]["samples"] == 64 and records[-1]["policy_version"] == 2
-    assert {"loss/mode", "loss/click", "accuracy/mode", "train_samples_per_s", "env_steps_per_s"} <= set(
-        records[-1]
-    )
+    assert {
+        "loss/mode",
+        "loss/click",
+        "accuracy/mode",
+        "train_samples_per_s",
+        "env_steps_per_s",
+        "heldout/accuracy/mode",
+        "heldout/accuracy/color",
+    } <= set(records[-1])
     assert (tmp_path / "curve.png").stat().st_size > 1000
     model, config, version = load_policy(tmp_path)
     assert version == 2 and config == _config()

@@ -43,3 +43,14 @@ def test_figures_sum_the_actors_and_the_line_shows_rates() -> None:
     scrapes["learner"] = _samples(inet_learner_samples_total=1280, inet_learner_policy_version=4)
     second = progress.line(progress.figures(scrapes), now=12.0)
     assert "env steps 350 (100/s)" in second and "(320 samples/s)" in second
+
+
+def test_the_line_shows_the_loss_and_the_held_out_accuracies_as_they_move() -> None:
+    progress = Progress()
+    learner = {
+        "inet_learner_loss": [({"head": "total"}, 2.5), ({"head": "color"}, 1.79)],
+        "inet_learner_heldout_accuracy": [({"head": "mode"}, 0.41), ({"head": "color"}, 0.17)],
+    }
+    line = progress.line(progress.figures({"learner": learner}), now=1.0)
+    assert "loss 2.500" in line and "held-out acc mode 0.41 colour 0.17" in line
+    assert "loss - | held-out acc mode - colour -" in progress.line(progress.figures({}), now=2.0)

@@ -15,11 +15,13 @@ from prometheus_client.parser import text_string_to_metric_families
 from common.policy.weights import WEIGHTS_MAX_BYTES, to_model
 from common.train.config import train_preset
 from common.train.learner import LearnerCore
+from common.train.probe import HeldOutProbe
 from common.wire import topics
 from common.wire.codec import DEFAULT_MAX_BYTES, decode, encode
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import SampleBatch, SampleRequest, Weights, WeightsAnnouncement
 from services.learner.service import LearnerService
+from tests.fakes import FakeRenderer
 from tests.helpers import bad_payloads
 
 RUN = "test"
@@ -166,3 +168,23 @@ def test_without_a_replay_the_loop_backs_off_and_stops_promptly(tmp_path: Path) 
     assert decode(latest, Weights, max_bytes=WEIGHTS_MAX_BYTES).policy_version == 0
     service.close()
     observer.close()
+
+
+def test_each_publication_measures_the_held_out_probe(
+    tmp_path: Path, sample: Sampler, serving: Callable[[LearnerService], threading.Event]
+) -> None:
+    network = InProcessNetwork()
+    replay = FakeReplay(network, sample)
+    config = train_preset("rc2-cpu")
+    core = LearnerCore(config, tmp_path, preset="rc2-cpu", device="cpu", publish_every=1)
+    probe = HeldOutProbe(config, 12, FakeRenderer)
+    service = LearnerService(InProcessBus(network), RUN, core, batch_size=2, probe=probe)
+    initial = dict(service.heldout)  # the initial publication measures the untrained weights
+    assert 0.0 <= initial["heldout/accuracy/mode"] <= 1.0
+    serving(service)
+    assert _wait(lambda: core.train_steps >= 2)
+    metrics = _metrics(service)
+    mode = metrics[("inet_learner_heldout_accuracy", (("head", "mode"),))]
+    assert 0.0 <= mode <= 1.0 and ("inet_learner_heldout_accuracy", (("head", "color"),)) in metrics
+    service.close()
+    replay.bus.close()
