@@ -49,6 +49,9 @@ class PolicyConfig:
         conditional: condition each head on the values chosen by the earlier ones (False: the paper's
             cut-connections ablation).
         cursor_loss: which cursor loss `common.policy.losses` computes.
+        patch_norm: normalise each 16x16 patch over its pixels and channels before embedding it
+            (ltron-torch). That maps every flat patch of one hue to the same vector, whatever its
+            brightness, and every grey one to zero: False embeds the centred patch as it is.
     """
 
     blocks: int = 4
@@ -64,6 +67,7 @@ class PolicyConfig:
     recolor: bool = False
     conditional: bool = True
     cursor_loss: CursorLoss = CursorLoss.SUMMED
+    patch_norm: bool = True
 
     def __post_init__(self) -> None:
         positive = ("blocks", "width", "heads", "mlp_ratio", "dpt_channels", "dense_channels")

@@ -170,9 +170,12 @@ class InstructioNet(nn.Module):
         self.config = config
         width, grid = config.width, config.grid
         # LayerNorm -> Linear -> LayerNorm, as ltron-torch: normalising each patch makes the few pixels
-        # where two scenes differ stand out against a flat background.
+        # where two scenes differ stand out against a flat background, but erases the colour of flat
+        # patches (PolicyConfig.patch_norm); without it the first LayerNorm is an identity.
         self.patch_embed = nn.Sequential(
-            nn.LayerNorm(3 * PATCH * PATCH), nn.Linear(3 * PATCH * PATCH, width), nn.LayerNorm(width)
+            nn.LayerNorm(3 * PATCH * PATCH) if config.patch_norm else nn.Identity(),
+            nn.Linear(3 * PATCH * PATCH, width),
+            nn.LayerNorm(width),
         )
         self.positions = nn.Parameter(torch.zeros(1, 2 * grid * grid, width))
         self.decoder_token = nn.Parameter(torch.zeros(1, 1, width))
