@@ -7,6 +7,7 @@ import importlib.util
 import json
 import runpy
 import sys
+from pathlib import Path
 from unittest import mock
 
 import pytest
@@ -32,6 +33,12 @@ CONTRACTS = {
         "mb_per_s_zenoh_2",
     },
     "pipeline": {"env_steps_per_s_1", "env_steps_per_s_2", "learner_samples_per_s"},
+    "learning": {
+        "rc2_cpu_60min_f1a",
+        "rc2_cpu_60min_f1b",
+        "rc2_cpu_60min_heldout_color",
+        "rc2_cpu_60min_heldout_mode",
+    },
     "codec": {
         "batch_bytes",
         "batch_encode_mb_per_s",
@@ -63,9 +70,13 @@ def expected(name: str) -> set[str]:
 @pytest.mark.egl
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(CONTRACTS))
-def test_quick_run_prints_the_contract_figures(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+def test_quick_run_prints_the_contract_figures(
+    name: str, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     module = importlib.import_module(f"bench.{name}")
-    module.main(["--quick", "--cores", "0"])
+    module.main(
+        ["--quick", "--cores", "0", *(["--out", str(tmp_path / "run")] if name == "learning" else [])]
+    )
     last = capsys.readouterr().out.strip().splitlines()[-1]
     line = json.loads(last)
     assert line["bench"] == name
