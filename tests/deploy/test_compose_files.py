@@ -91,6 +91,7 @@ def test_every_dashboard_query_names_an_exported_metric() -> None:
         "inet_replay_inserts_total",
         "inet_learner_samples_total",
         "inet_learner_loss",
+        "inet_learner_heldout_accuracy",
         "inet_replay_samples_per_insert",
         "inet_replay_size",
         "inet_learner_policy_lag_versions",
