@@ -138,14 +138,27 @@ def decode(data: bytes, expected_type: type | None = None, max_bytes: int = DEFA
     if not isinstance(envelope, dict) or sorted(envelope) != sorted(_ENVELOPE):
         raise WireError("bad_envelope", f"a message is a map with keys {list(_ENVELOPE)}")
     version, tag = envelope["version"], envelope["type"]
-    if version != SCHEMA_VERSION:
-        raise WireError("bad_version", f"schema version {version!r}, this build reads {SCHEMA_VERSION}")
+    if type(version) is not int or version != SCHEMA_VERSION:  # True and 1.0 equal 1 but are not it
+        raise WireError(
+            "bad_version", f"schema version {excerpt(version)}, this build reads {SCHEMA_VERSION}"
+        )
     cls = _BY_TAG.get(tag) if isinstance(tag, str) else None
     if cls is None:
-        raise WireError("unknown_type", f"type {tag!r} is not one of {sorted(_BY_TAG)}")
+        raise WireError("unknown_type", f"type {excerpt(tag)} is not one of {sorted(_BY_TAG)}")
     if expected_type is not None and cls is not expected_type:
         raise WireError("wrong_type", f"expected {expected_type.__name__}, got {tag}")
     return _converter(cls)(envelope["body"], tag)
+
+
+EXCERPT = 40
+"""Characters of a received value an error message quotes at most: errors are logged, and the bytes
+are an attacker's."""
+
+
+def excerpt(value: Any) -> str:
+    """A short, escaped quote of a received value for an error message (`repr`, cut to EXCERPT)."""
+    text = repr(value)
+    return text if len(text) <= EXCERPT else f"{text[: EXCERPT - 3]}..."
 
 
 def _fail(path: str, wanted: str, value: Any) -> typing.NoReturn:

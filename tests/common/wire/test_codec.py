@@ -191,6 +191,8 @@ GOOD = codec.encode(examples()[3])
         (msgpack.packb({"type": "Ack", "body": ACK}), "bad_envelope"),
         (envelope(ACK, version=SCHEMA_VERSION + 1), "bad_version"),
         (envelope(ACK, version="1"), "bad_version"),
+        (envelope(ACK, version=True), "bad_version"),  # equal to 1 in Python, but not the version
+        (envelope(ACK, version=float(SCHEMA_VERSION)), "bad_version"),
         (envelope(ACK, type_="Pickle"), "unknown_type"),
         (envelope(ACK, type_=7), "unknown_type"),
         (envelope({**ACK, "seq": "1"}), "bad_field"),
@@ -277,3 +279,10 @@ def test_random_corruption_of_a_batch_gives_a_wire_error_or_the_same_type() -> N
             assert type(codec.decode(bytes(data))) is TransitionBatch
         except WireError as error:
             assert error.reason in codec.REASONS
+
+
+def test_errors_quote_a_received_value_short_and_escaped() -> None:
+    for data in (envelope(ACK, version="v" * 6_000_000), envelope(ACK, type_="\x1b[2J" + "t" * 10_000)):
+        with pytest.raises(WireError) as caught:
+            codec.decode(data, max_bytes=1 << 24)
+        assert len(str(caught.value)) < 400 and "\x1b" not in str(caught.value)
