@@ -37,6 +37,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--tolerance", type=at_least(1), default=_D.tolerance, help="samples either side may run ahead"
     )
+    p.add_argument(
+        "--max-sample",
+        type=at_least(1),
+        default=_D.max_sample,
+        help=f"most transitions one sample request may ask for (default {_D.max_sample})",
+    )
     p.add_argument("--name", default=_D.name, help="this instance's name")
     ServiceConfig.add_arguments(p, _D.service)
     p.set_defaults(func=_replay)

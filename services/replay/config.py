@@ -9,6 +9,10 @@ from typing import ClassVar
 
 from services.config import BusConfig, ServiceConfig, flag
 
+MAX_SAMPLE = 4096
+"""The most transitions one SampleRequest may ask for: a request is a promise of memory (the paper's
+batch is 64; a count of 300,000 once took a replay to 3 GB before anything refused it)."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class ReplayConfig:
@@ -21,6 +25,7 @@ class ReplayConfig:
         samples_per_insert: the rate limit (None: none).
         min_size: transitions before the first sample (with a rate limit).
         tolerance: samples either side may run ahead (with a rate limit).
+        max_sample: the most transitions one sample request may ask for; more is refused.
         name: this instance's name.
         service: status lines and /metrics.
     """
@@ -33,6 +38,7 @@ class ReplayConfig:
     samples_per_insert: float | None = None
     min_size: int = 1024
     tolerance: int = 256
+    max_sample: int = MAX_SAMPLE
     name: str = "replay"
     service: ServiceConfig = ServiceConfig(metrics_port=9102)
 
@@ -51,6 +57,7 @@ class ReplayConfig:
             samples_per_insert=args.samples_per_insert,
             min_size=args.min_size,
             tolerance=args.tolerance,
+            max_sample=args.max_sample,
             name=args.name,
             service=service,
         )

@@ -17,7 +17,9 @@ def run(config: ReplayConfig) -> None:
     core = ReplayCore(config.folder, config.capacity, limiter)
     metrics = ReplayMetrics()
     with Host(config.bus, config.service, metrics.registry) as host:
-        service = host.closing(ReplayService(host.bus, run_name, core, name=name, metrics=metrics))
+        service = host.closing(
+            ReplayService(host.bus, run_name, core, name=name, metrics=metrics, max_sample=config.max_sample)
+        )
         print(
             f"replay {name}: run {run_name!r}, {len(core.store)} transitions restored from {config.folder}, "
             f"capacity {config.capacity}, {host.connected}",

@@ -14,6 +14,7 @@ from common.wire.bus import Bus, Handle
 from common.wire.codec import decode, encode
 from common.wire.messages import SampleRequest, TransitionBatch
 from services.host import Rejections
+from services.replay.config import MAX_SAMPLE
 from services.replay.core import ReplayCore
 from services.replay.limiter import RateLimitTimeout
 from services.replay.metrics import ReplayMetrics
@@ -39,6 +40,7 @@ class ReplayService:
         sample_timeout: seconds a sample query waits for the rate limiter.
         insert_timeout: seconds an insert waits for the rate limiter before it is left unacknowledged.
         queue_size: decoded batches waiting for the insert worker.
+        max_sample: the most transitions one SampleRequest may ask for; more is refused ("too_many").
     """
 
     def __init__(
@@ -53,15 +55,17 @@ class ReplayService:
         seed: int = 0,
         metrics: ReplayMetrics | None = None,
         queue_size: int = 64,
+        max_sample: int = MAX_SAMPLE,
     ) -> None:
         self.bus = bus
         self.run = run
         self.core = core
         self.sample_timeout = sample_timeout
+        self.max_sample = max_sample
         self.insert_timeout = insert_timeout
         self.metrics = metrics or ReplayMetrics()
         self.rejected = Rejections(self.metrics.rejected, log)
-        """Messages refused, by reason (the codec's reasons, plus "rate_limited" and "overloaded")."""
+        """Messages refused, by reason (the codec's, and "rate_limited", "overloaded", "too_many")."""
         self.acked = 0
         self.served = 0
         """Transitions sent to the learner."""
@@ -139,6 +143,11 @@ class ReplayService:
         except WireError as exc:
             self.rejected.record(exc.reason)
             raise
+        if request.count > self.max_sample:  # before anything is drawn or allocated
+            self.rejected.record("too_many")
+            raise WireError(
+                "bad_field", f"a sample of {request.count}: this replay serves at most {self.max_sample}"
+            )
         try:
             drawn = self.core.sample(request.count, self._rng, timeout=self.sample_timeout)
             self.served += request.count

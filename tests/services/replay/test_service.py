@@ -77,6 +77,22 @@ def test_batches_are_acked_once_and_samples_served_despite_garbage(tmp_path: Pat
     actor.close()
 
 
+def test_a_sample_request_over_the_limit_is_refused_before_anything_is_drawn(
+    tmp_path: Path, steps: list[Step]
+) -> None:
+    network = InProcessNetwork()
+    core = ReplayCore(tmp_path, 1000)
+    core.insert(batch_from_steps("actor-a", 0, steps[:4]))
+    service = ReplayService(InProcessBus(network), RUN, core, sample_timeout=1, max_sample=16)
+    learner = InProcessBus(network)
+    assert learner.query(topics.sample(RUN), encode(SampleRequest("learner", 300_000)), timeout=2) == []
+    assert service.rejected["too_many"] == 1 and service.served == 0
+    (reply,) = learner.query(topics.sample(RUN), encode(SampleRequest("learner", 16)), timeout=5)
+    assert len(decode(reply, SampleBatch).transitions) == 16  # the limit itself is served
+    service.close()
+    learner.close()
+
+
 def test_the_rate_limiter_holds_samples_until_enough_is_in(tmp_path: Path, steps: list[Step]) -> None:
     network = InProcessNetwork()
     limiter = SamplesPerInsert(ratio=1.0, min_size=10, tolerance=4)
