@@ -9,17 +9,41 @@ the journal drop whole segments whose batches are all evicted.
 
 from __future__ import annotations
 
+import hashlib
 import threading
-from collections import deque
+from collections import OrderedDict, deque
 from pathlib import Path
 
 import numpy as np
 
+from common.errors import InstructioNetError
 from common.train.replay import ReplayStore
 from common.wire.codec import decode, encode
 from common.wire.messages import Ack, SampleBatch, TransitionBatch
 from services.replay.journal import Journal
 from services.replay.limiter import RateLimitTimeout, SamplesPerInsert
+
+DIGESTS = 65536
+"""Content digests of the newest batches kept to tell a resend from a conflict (16 B each)."""
+
+
+class BatchConflict(InstructioNetError, ValueError):
+    """A (actor_run_id, seq) already stored arrived again with other content: never acknowledged."""
+
+
+def batch_digest(batch: TransitionBatch) -> bytes:
+    """blake2b-128 of a batch's content (not of its encoding, which another sender may order otherwise)."""
+    found = hashlib.blake2b(digest_size=16)
+    for t in batch.transitions:
+        found.update(t.image + t.click_mask + t.release_mask + t.instruction)
+        labels = (t.mode, t.rotation, t.translation, t.shape, t.color, t.button, t.click, t.release)
+        ending = (t.policy_version, t.reward, t.terminated, t.truncated, t.gave_up)
+        found.update(
+            repr((t.episode_id, t.index, t.image_shape, t.phase, t.recolor, labels, ending)).encode()
+        )
+    for image in batch.instructions:
+        found.update(image.digest + image.image)
+    return found.digest()
 
 
 class SeenBatches:
@@ -94,11 +118,15 @@ class ReplayCore:
         self._store_lock = threading.Lock()
         self.seen = SeenBatches()
         self.duplicates = 0
+        self.conflicts = 0
+        self._digests: OrderedDict[tuple[str, int], bytes] = OrderedDict()
+        """(actor_run_id, seq) -> content digest of the newest DIGESTS batches stored."""
         self._records: deque[tuple[int, int]] = deque()
         """(journal record number, store insert count after it) of every batch still journaled."""
         self.journal = Journal(Path(folder) / "journal", segment_bytes=segment_bytes, sync=sync)
         for number, payload in self.journal.records():
-            self._apply(number, decode(payload, TransitionBatch))
+            journaled = decode(payload, TransitionBatch)
+            self._apply(number, journaled, batch_digest(journaled))
         self.seen.settle()
         self._evict()
         if limiter is not None:
@@ -108,7 +136,7 @@ class ReplayCore:
             )
 
     def insert(self, batch: TransitionBatch, timeout: float = 30.0, payload: bytes | None = None) -> Ack:
-        """Store a batch durably, once; its Ack (a duplicate is acknowledged again, storing nothing).
+        """Store a batch durably, once; its Ack (a resend is acknowledged again, storing nothing).
 
         `payload` is the wire encoding the batch was decoded from, journaled as it is (the batch is
         encoded when it is not given).
@@ -116,16 +144,26 @@ class ReplayCore:
         Raises:
             RateLimitTimeout: the learner is too far behind to take more within `timeout` seconds;
                 nothing was stored or acknowledged, and the actor resends later.
+            BatchConflict: that (actor_run_id, seq) is stored with other content (a forger came first,
+                or a sender reuses seqs): nothing is stored, and it is not acknowledged as a duplicate,
+                so the sender's counters show it.
         """
+        digest = batch_digest(batch)
+        key = (batch.actor_run_id, batch.seq)
         with self._insert_lock:
-            if (batch.actor_run_id, batch.seq) in self.seen:
+            if key in self.seen:
+                if self._digests.get(key, digest) != digest:
+                    self.conflicts += 1
+                    raise BatchConflict(
+                        f"batch {batch.actor_run_id}/{batch.seq} is stored with other content"
+                    )
                 self.duplicates += 1
                 return Ack(batch.actor_run_id, batch.seq, 0, True)
             if self.limiter is not None:
                 self.limiter.await_insert(len(batch.transitions), timeout)
             number = self.journal.append([encode(batch) if payload is None else payload])
             with self._store_lock:
-                self._apply(number, batch)
+                self._apply(number, batch, digest)
                 self._evict()
         return Ack(batch.actor_run_id, batch.seq, len(batch.transitions), False)
 
@@ -152,7 +190,10 @@ class ReplayCore:
         """Close the journal."""
         self.journal.close()
 
-    def _apply(self, number: int, batch: TransitionBatch) -> None:
+    def _apply(self, number: int, batch: TransitionBatch, digest: bytes) -> None:
+        self._digests[(batch.actor_run_id, batch.seq)] = digest
+        if len(self._digests) > DIGESTS:
+            self._digests.popitem(last=False)
         images = {(i.episode_id, i.digest): i for i in batch.instructions}
         for t in batch.transitions:
             self.store.insert(t, images.get((t.episode_id, t.instruction)), source=batch.actor_run_id)

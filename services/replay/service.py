@@ -15,11 +15,16 @@ from common.wire.codec import decode, encode
 from common.wire.messages import SampleRequest, TransitionBatch
 from services.host import Rejections
 from services.replay.config import MAX_SAMPLE
-from services.replay.core import ReplayCore
+from services.replay.core import BatchConflict, ReplayCore
 from services.replay.limiter import RateLimitTimeout
 from services.replay.metrics import ReplayMetrics
 
 log = logging.getLogger(__name__)
+
+
+CONFLICT_LOG_ACTORS = 1024
+"""Actor runs whose first conflict is logged; beyond that conflicts are only counted (a flood of forged
+run ids must not grow memory or the log)."""
 
 
 class ReplayService:
@@ -65,7 +70,9 @@ class ReplayService:
         self.insert_timeout = insert_timeout
         self.metrics = metrics or ReplayMetrics()
         self.rejected = Rejections(self.metrics.rejected, log)
-        """Messages refused, by reason (the codec's, and "rate_limited", "overloaded", "too_many")."""
+        """Messages refused, by reason (the codec's, "rate_limited", "overloaded", "too_many", "conflict")."""
+        self._conflicted: set[str] = set()
+        """Actor runs whose first conflict was logged (bounded by CONFLICT_LOG_ACTORS)."""
         self.acked = 0
         self.served = 0
         """Transitions sent to the learner."""
@@ -108,6 +115,14 @@ class ReplayService:
     def _insert(self, batch: TransitionBatch, payload: bytes) -> None:
         try:
             ack = self.core.insert(batch, timeout=self.insert_timeout, payload=payload)
+        except BatchConflict as exc:
+            first = batch.actor_run_id not in self._conflicted
+            if first and len(self._conflicted) < CONFLICT_LOG_ACTORS:
+                self._conflicted.add(batch.actor_run_id)
+            self.rejected.record(
+                "conflict", "left unacknowledged: %s (logged once per actor run)" if first else None, exc
+            )
+            return
         except RateLimitTimeout as exc:
             self.rejected.record(
                 "rate_limited",

@@ -12,9 +12,9 @@ from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.episode import Step, run_episode
 from common.rollout.policy import ExpertPolicy
 from common.train.transitions import batch_from_steps
-from common.wire.codec import encode
+from common.wire.codec import decode, encode
 from common.wire.messages import TransitionBatch
-from services.replay.core import ReplayCore, SeenBatches
+from services.replay.core import BatchConflict, ReplayCore, SeenBatches
 from services.replay.limiter import RateLimitTimeout, SamplesPerInsert
 from tests.fakes import FakeRenderer
 
@@ -125,3 +125,28 @@ def test_sampling_an_empty_store_without_a_limiter_is_a_rate_limit_refusal(tmp_p
     with pytest.raises(RateLimitTimeout, match="no transitions stored yet"):
         core.sample(4, np.random.default_rng(0))
     core.close()
+
+
+def test_a_seq_that_comes_again_with_other_content_is_a_conflict_never_a_duplicate(
+    tmp_path: Path, steps: list[Step]
+) -> None:
+    core = ReplayCore(tmp_path, capacity=10_000)
+    real = _batches(steps)[:2]
+    forged = TransitionBatch("actor-a", 1, real[0].transitions, real[0].instructions)  # seq 1, seq 0's rows
+    core.insert(real[0])
+    assert not core.insert(forged).duplicate  # the forger came first: its rows went in under seq 1
+    with pytest.raises(BatchConflict, match="actor-a/1 is stored with other content"):
+        core.insert(real[1])  # the real seq 1 is refused, not acknowledged as a duplicate
+    assert (core.conflicts, core.duplicates) == (1, 0)
+    assert core.insert(real[0]).duplicate  # a true resend is still a duplicate
+    core.insert(_reordered_batch(real[0]))  # the same content however it was encoded
+    assert core.duplicates == 2
+    core.close()
+    again = ReplayCore(tmp_path, capacity=10_000)  # the digests come back from the journal
+    with pytest.raises(BatchConflict):
+        again.insert(real[1])
+    again.close()
+
+
+def _reordered_batch(batch: TransitionBatch) -> TransitionBatch:
+    return decode(_reordered(encode(batch)), TransitionBatch)

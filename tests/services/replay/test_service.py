@@ -93,6 +93,23 @@ def test_a_sample_request_over_the_limit_is_refused_before_anything_is_drawn(
     learner.close()
 
 
+def test_a_conflicting_batch_is_counted_and_left_unacknowledged(tmp_path: Path, steps: list[Step]) -> None:
+    network = InProcessNetwork()
+    service = ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path, 1000))
+    actor = InProcessBus(network)
+    acks: list[Ack] = []
+    actor.subscribe(topics.acks(RUN, "actor-a"), lambda key, payload: acks.append(decode(payload, Ack)))
+    real = [batch_from_steps("actor-a", seq, steps[5 * seq : 5 * seq + 5]) for seq in range(2)]
+    forged = batch_from_steps("actor-a", 1, steps[10:15])
+    for batch in (real[0], forged, real[1], real[1]):
+        actor.publish(topics.transitions(RUN), encode(batch))
+    _wait(lambda: service.rejected["conflict"] == 2)
+    assert [(a.seq, a.duplicate) for a in acks] == [(0, False), (1, False)]  # the forger's, not the real 1
+    assert service.core.conflicts == 2 and service.acked == 2
+    service.close()
+    actor.close()
+
+
 def test_the_rate_limiter_holds_samples_until_enough_is_in(tmp_path: Path, steps: list[Step]) -> None:
     network = InProcessNetwork()
     limiter = SamplesPerInsert(ratio=1.0, min_size=10, tolerance=4)
