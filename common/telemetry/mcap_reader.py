@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from mcap.writer import MCAP0_MAGIC
 
 from common.errors import EpisodeLogError
-from common.telemetry import channels
+from common.telemetry import channels, mcap_crc
 from common.telemetry.codec import decode_action, decode_image
 
 _DAMAGE = (
@@ -109,6 +109,12 @@ class EpisodeLogReader:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._check_ends()
+        try:  # every CRC of the file, the Header's and the summary's included, before trusting any of it
+            mcap_crc.verify(self.path)
+        except _DAMAGE as exc:
+            raise EpisodeLogError(
+                f"{self.path}: corrupt (a CRC does not match): {type(exc).__name__}: {exc}"
+            ) from None
         with self._reading("") as reader:
             if reader.get_summary() is None:
                 raise EpisodeLogError(f"{self.path}: truncated or unfinished (no summary section)")

@@ -19,7 +19,7 @@ from common.metrics.scores import Scores
 from common.render.protocol import SceneRenderer
 from common.rollout.episode import EpisodeRun, Step
 from common.rollout.policy import Policy
-from common.telemetry import channels
+from common.telemetry import channels, mcap_crc
 from common.telemetry.codec import compressed_image, dumps, encode_action, encode_label
 
 RESERVED_RUN_KEYS = ("episodes", "scene_ids")
@@ -256,10 +256,11 @@ class EpisodeLogWriter:
             _metadata({**self.run, "episodes": len(self._episodes), "scene_ids": self._scene_ids}),
         )
         self._writer.finish()
-        self._file.flush()
-        os.fsync(self._file.fileno())
         self._file.close()
         self._file = None
+        mcap_crc.seal(self._tmp)  # the data-section CRC the mcap writer leaves 0
+        with open(self._tmp, "rb+") as handle:
+            os.fsync(handle.fileno())
         os.replace(self._tmp, self.path)
 
     def abort(self) -> None:

@@ -9,11 +9,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from cli import main
 from common.env.break_and_make import BreakAndMakeEnv
 from common.errors import EpisodeLogError, InstructioNetError
 from common.rollout.episode import EpisodeRun
 from common.rollout.policy import Mixture, RandomPolicy
-from common.telemetry import channels
+from common.telemetry import channels, mcap_crc
 from common.telemetry.mcap_reader import EpisodeLogReader
 from common.telemetry.mcap_writer import EpisodeLogWriter, log_episodes
 from common.telemetry.replay import replay_episodes
@@ -140,3 +141,26 @@ def test_another_format_version_is_refused(tmp_path: Path, monkeypatch: pytest.M
     monkeypatch.undo()
     with pytest.raises(EpisodeLogError, match="format version 2; this reader reads version 1"):
         EpisodeLogReader(path)
+
+
+def _flip(data: bytes, offset: int) -> bytes:
+    flipped = bytearray(data)
+    flipped[offset] ^= 0x01
+    return bytes(flipped)
+
+
+def test_a_flipped_byte_in_the_header_or_the_summary_is_corrupt(tmp_path: Path, expert_log: Path) -> None:
+    good = expert_log.read_bytes()
+    mcap_crc.verify(expert_log)  # the writer sealed the data section's CRC
+    summary_start = int.from_bytes(good[-8 - 29 + 9 : -8 - 29 + 17], "little")
+    places = {
+        "header": 8 + 9 + 4 + 2,  # inside the Header record's profile string, outside any chunk
+        "summary": summary_start + 30,
+        "data end": summary_start - 2,
+    }
+    for name, offset in places.items():
+        path = _damaged(tmp_path, _flip(good, offset), f"{name.replace(' ', '-')}.mcap")
+        with pytest.raises(EpisodeLogError, match="corrupt"):
+            EpisodeLogReader(path)
+        assert main(["episode", "replay", str(path)]) == 2, name
+        assert main(["episode", "show", str(path), "--episode", "0", "--out", str(tmp_path / "s.png")]) == 2
