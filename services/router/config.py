@@ -10,8 +10,10 @@ from typing import ClassVar
 from common.errors import InstructioNetError
 from services.config import flag
 
-DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
-"""Where the router listens when neither --listen nor a config file says."""
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+"""Where the router listens when neither --listen nor a config file says: this box only. Listening on
+every interface is a choice (`--listen tcp/0.0.0.0:7447`): on the plain bus any client that reaches it
+may publish weights and transitions (deploy/README.md)."""
 
 
 class RouterError(InstructioNetError, RuntimeError):

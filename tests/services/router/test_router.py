@@ -66,3 +66,10 @@ def test_a_broken_config_file_is_named(tmp_path: Path, capsys: pytest.CaptureFix
     config.write_text("{ mode: ", encoding="utf-8")
     assert main(["router", "--config", str(config)]) == 2
     assert "not a usable zenoh config" in capsys.readouterr().err
+
+
+def test_the_router_listens_on_loopback_unless_told_otherwise() -> None:
+    from services.router.config import RouterConfig
+
+    assert RouterConfig().endpoints == ("tcp/127.0.0.1:7447",)
+    assert RouterConfig(listen=("tcp/0.0.0.0:7447",)).endpoints == ("tcp/0.0.0.0:7447",)
