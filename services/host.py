@@ -15,7 +15,9 @@ A service's `run(config)` (services/<svc>/main.py) builds its core, then::
 from __future__ import annotations
 
 import logging
+import math
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping
 from types import TracebackType
@@ -32,31 +34,63 @@ if TYPE_CHECKING:
     from services.config import BusConfig, ServiceConfig
 
 
+LOG_EVERY = 10.0
+"""Seconds between two log lines of one rejection reason: a flood is counted in full, logged sparsely."""
+
+
 class Rejections(Mapping[str, int]):
-    """Messages a service refused, by reason: counted, exported and logged.
+    """Messages a service refused, by reason: counted, exported and logged, the log rate-limited.
 
     Counted here (its status line prints them), in its `inet_<service>_rejected_total{reason}`, and
-    logged by the service's logger. Reads as a Counter: a reason never seen counts 0, and
-    `dict(rejections)` is what the status line shows.
+    logged by the service's logger: at most one line per reason every `log_every` seconds, the next
+    one saying how many went unlogged since, so a client sending garbage cannot fill the disk through
+    the log. Reads as a Counter: a reason never seen counts 0, and `dict(rejections)` is what the
+    status line shows.
 
     Args:
         metric: the service's rejected counter, labelled by reason.
         log: the service module's logger.
+        log_every: seconds between two log lines of one reason.
+        clock: the time source (tests pass a fake one).
     """
 
-    def __init__(self, metric: prometheus_client.Counter, log: logging.Logger) -> None:
+    def __init__(
+        self,
+        metric: prometheus_client.Counter,
+        log: logging.Logger,
+        log_every: float = LOG_EVERY,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self._counts: Counter[str] = Counter()
         self._metric = metric
         self._log = log
+        self._log_every = log_every
+        self._clock = clock
+        self._logged: dict[str, float] = {}
+        self._unlogged: Counter[str] = Counter()
+        self._lock = threading.Lock()  # bus threads record at once
 
     def record(
         self, reason: str, message: str | None = None, *args: object, level: int = logging.WARNING
     ) -> None:
-        """Count one refusal for `reason`, and log `message % args` at `level` (None: not at all)."""
-        self._counts[reason] += 1
-        self._metric.labels(reason).inc()
-        if message is not None:
-            self._log.log(level, message, *args)
+        """Count one refusal for `reason`; log `message % args` at `level`, rate-limited (None: never).
+
+        A reason logged less than `log_every` seconds ago is counted but not logged; its next line says
+        how many went unlogged.
+        """
+        with self._lock:
+            self._counts[reason] += 1
+            self._metric.labels(reason).inc()
+            if message is None:
+                return
+            now = self._clock()
+            if now - self._logged.get(reason, -math.inf) < self._log_every:
+                self._unlogged[reason] += 1
+                return
+            self._logged[reason], skipped = now, self._unlogged.pop(reason, 0)
+        if skipped:
+            message = f"{message} (and {skipped} more {reason} since the last line)"
+        self._log.log(level, message, *args)
 
     def refuse(self, key: str, exc: WireError) -> None:
         """A message on `key` refused with `exc`: counted by its reason, logged as a warning."""

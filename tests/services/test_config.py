@@ -286,3 +286,23 @@ def test_rejections_count_export_and_log(caplog: pytest.LogCaptureFixture) -> No
         ("INFO", "left batch a/1 unacknowledged"),
         ("WARNING", "rejected a sample reply: bad bytes"),
     ]
+
+
+def test_rejections_are_logged_at_most_once_per_reason_per_interval(caplog: pytest.LogCaptureFixture) -> None:
+    registry = CollectorRegistry()
+    metric = Counter("inet_test_rejected", "Messages refused, by reason", ["reason"], registry=registry)
+    now = [100.0]
+    rejected = Rejections(metric, logging.getLogger("services.flood"), log_every=10.0, clock=lambda: now[0])
+    with caplog.at_level(logging.INFO, logger="services.flood"):
+        for _ in range(5_000):  # a flood of garbage: all counted, one line
+            rejected.record("not_msgpack", "rejected a message on %s: %s", "inet/x", "junk")
+        rejected.record("bad_field", "rejected a message on %s: %s", "inet/x", "field")  # another reason
+        now[0] += 10.0
+        rejected.record("not_msgpack", "rejected a message on %s: %s", "inet/x", "junk")
+    assert rejected["not_msgpack"] == 5_001 and rejected["bad_field"] == 1
+    assert registry.get_sample_value("inet_test_rejected_total", {"reason": "not_msgpack"}) == 5_001
+    assert [r.getMessage() for r in caplog.records] == [
+        "rejected a message on inet/x: junk",
+        "rejected a message on inet/x: field",
+        "rejected a message on inet/x: junk (and 4999 more not_msgpack since the last line)",
+    ]
