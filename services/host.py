@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from prometheus_client import CollectorRegistry
 
     from common.errors import WireError
+    from common.wire.messages import Heartbeat
     from common.wire.metered import MeteredBus
     from services.config import BusConfig, ServiceConfig
 
@@ -141,6 +142,7 @@ class Host:
 
         self.config = service
         self.endpoints = bus.connect
+        self.run = bus.run
         serve(registry, service.metrics_port, service.metrics_addr)
         self.bus: MeteredBus = MeteredBus(
             ZenohBus(connect=list(bus.connect), config_file=bus.config_file), registry
@@ -161,14 +163,26 @@ class Host:
         self._closing.append(thing)
         return thing
 
-    def report(self, status: Callable[[], str]) -> None:
-        """Print `status()` every `status_every` seconds until `stop` is set."""
+    def report(self, status: Callable[[], str], beat: Callable[[], Heartbeat] | None = None) -> None:
+        """Every `status_every` seconds until `stop` is set: print `status()`, publish `beat()`.
+
+        The Heartbeat goes to `inet/<run>/status/<role>/<name>`, best effort (telemetry may drop).
+        """
+        from common.wire import topics
+        from common.wire.codec import encode
+
         while not self.stop.wait(self.config.status_every):
             print(status(), flush=True)
+            if beat is not None:
+                heartbeat = beat()
+                key = topics.status(self.run, heartbeat.role, heartbeat.name)
+                self.bus.publish(key, encode(heartbeat), reliable=False)
 
-    def reporter(self, status: Callable[[], str], name: str) -> None:
+    def reporter(
+        self, status: Callable[[], str], name: str, beat: Callable[[], Heartbeat] | None = None
+    ) -> None:
         """`report` in a daemon thread, for a service whose main thread has other work."""
-        self._start(threading.Thread(target=self.report, args=(status,), name=name, daemon=True))
+        self._start(threading.Thread(target=self.report, args=(status, beat), name=name, daemon=True))
 
     def thread(self, work: Callable[[threading.Event], None], name: str) -> None:
         """`work(stop)` in a daemon thread; whatever it raises sets `stop` and is kept in `failure`."""

@@ -167,8 +167,8 @@ class WeightsAnnouncement:
     Attributes:
         learner_run_id: unique per learner process start.
         policy_version: publications, monotonic across restarts: 0 is the initial weights, each later
-            publication the next integer; a restarted learner first republishes the highest version
-            it ever published (with its restored weights), then counts up.
+            publication the next integer; a restarted learner publishes its restored weights under the
+            next version after the highest it ever published, so a version names one set of weights.
         nbytes: size of the encoded Weights message, so a receiver can size its decode limit.
     """
 

@@ -11,6 +11,7 @@ import torch
 from common.env.break_and_make import BreakAndMakeEnv
 from common.rollout.pool import EnvPool
 from common.train.config import train_preset
+from common.wire.messages import Heartbeat
 from services.actor.config import ActorConfig
 from services.actor.core import ActorCore
 from services.actor.metrics import ActorMetrics
@@ -67,8 +68,13 @@ def run(config: ActorConfig) -> None:
                 last[0] = steps
                 return line
 
+            def beat() -> Heartbeat:
+                figures = {"env_steps_total": float(core.steps), "unacked_batches": float(len(core.outbox))}
+                version = core.policy_version
+                return Heartbeat("actor", config.name, actor_run_id, time.time(), version, figures)
+
             # The envs' EGL contexts belong to this thread, so it steps; a side thread prints the status.
-            host.reporter(status, name="actor-status")
+            host.reporter(status, name="actor-status", beat=beat)
             service.run_until(host.stop)
             seconds = time.monotonic() - started
         print(

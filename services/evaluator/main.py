@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import time
+import uuid
+
 import torch
 
+from common.wire.messages import Heartbeat
 from services.evaluator.config import EvaluatorConfig, resolve_device
 from services.evaluator.core import EvaluatorCore
 from services.evaluator.metrics import EvaluatorMetrics
@@ -52,5 +56,14 @@ def run(config: EvaluatorConfig) -> None:
                 f"pending {service.pending}, {service.failures} failures, rejected {dict(service.rejected)}"
             )
 
-        host.report(status)
+        run_id = f"{name}-{uuid.uuid4().hex[:8]}"
+
+        def beat() -> Heartbeat:
+            report = service.last_report
+            version = -1 if report is None else report.policy_version
+            figures = {"evaluations_total": float(service.evaluations)}
+            figures |= {} if report is None else {"f1a": report.f1a, "f1b": report.f1b}
+            return Heartbeat("evaluator", name, run_id, time.time(), version, figures)
+
+        host.report(status, beat)
     print(f"evaluator {name}: stopped after {service.evaluations} evaluations", flush=True)

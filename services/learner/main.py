@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import time
+
 import torch
 
 from common.train.config import train_preset
 from common.train.learner import LearnerCore
 from common.train.probe import HeldOutProbe
+from common.wire.messages import Heartbeat
 from services.host import Host
 from services.learner.config import LearnerConfig
 from services.learner.metrics import LearnerMetrics
@@ -63,7 +66,12 @@ def run(config: LearnerConfig) -> None:
                 f"{service.actors_alive} actors, rejected {dict(service.rejected)}"
             )
 
-        host.report(status)
+        def beat() -> Heartbeat:
+            figures = {"train_steps_total": float(core.train_steps), "samples_total": float(core.samples)}
+            figures |= {"loss": service.figures["loss"]} if "loss" in service.figures else {}
+            return Heartbeat("learner", name, core.learner_run_id, time.time(), core.policy_version, figures)
+
+        host.report(status, beat)
     print(
         f"learner {name}: stopped at step {core.train_steps}, version {core.policy_version}, "
         f"checkpoint in {folder}",

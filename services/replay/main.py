@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import time
+import uuid
+
+from common.wire.messages import Heartbeat
 from services.host import Host
 from services.replay.config import ReplayConfig
 from services.replay.core import ReplayCore
@@ -25,10 +29,23 @@ def run(config: ReplayConfig) -> None:
             f"capacity {config.capacity}, {host.connected}",
             flush=True,
         )
+        run_id = f"{name}-{uuid.uuid4().hex[:8]}"
         host.report(
             lambda: (
                 f"replay {name}: {len(core.store)} held, {core.store.inserted} inserted, "
                 f"{service.acked} acked, {core.duplicates} duplicates, rejected {dict(service.rejected)}"
-            )
+            ),
+            lambda: Heartbeat(
+                "replay",
+                name,
+                run_id,
+                time.time(),
+                -1,
+                {
+                    "held": float(len(core.store)),
+                    "inserts_total": float(core.store.inserted),
+                    "acked_total": float(service.acked),
+                },
+            ),
         )
     print(f"replay {name}: stopped with {core.store.inserted} inserted", flush=True)

@@ -16,7 +16,7 @@ from common.rollout.policy import ExpertPolicy
 from common.train.transitions import batch_from_steps
 from common.wire import topics
 from common.wire.codec import decode, encode
-from common.wire.messages import Ack, SampleBatch, SampleRequest
+from common.wire.messages import Ack, Heartbeat, SampleBatch, SampleRequest
 from common.wire.zenoh_bus import ZenohBus
 from tests.fakes import FakeRenderer
 from tests.helpers import command, fails, free_port, stop
@@ -60,6 +60,8 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
                 got.set()
 
         actor.subscribe(topics.acks(RUN, "actor-e2e"), on_ack)
+        beats: list[Heartbeat] = []
+        actor.subscribe(topics.status_all(RUN), lambda key, payload: beats.append(decode(payload, Heartbeat)))
         deadline = time.monotonic() + 20
         while not actor.matched(topics.transitions(RUN)) and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -69,6 +71,10 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as response:
             families = {f.name: f for f in text_string_to_metric_families(response.read().decode())}
         assert families["inet_replay_inserts"].samples[0].value == 16
+        deadline = time.monotonic() + 10  # a Heartbeat every --status-every seconds, naming the replay
+        while not any(b.figures.get("inserts_total") == 16 for b in beats) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert beats and beats[-1].role == "replay" and beats[-1].figures["inserts_total"] == 16
         assert {
             s.labels["result"]: s.value
             for s in families["inet_replay_batches"].samples
