@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from cli.args import at_least
 
@@ -125,10 +125,16 @@ def _eval(args: argparse.Namespace) -> int:
         metadata = {"policy_version": version, "checkpoint": str(args.checkpoint), "sample": sample}
         log = EpisodeLogWriter(args.mcap, {**metadata, "expert_instructions": args.expert_instructions})
 
-    def logged(index: int, steps: list[Step]) -> None:
+    def logged(index: int, steps: list[Step], final: dict[str, Any]) -> None:
         assert log is not None
         log.write_episode(
-            steps, episode_index=index, seed=index, scene_index=index, dataset=dataset, env_options=config.env
+            steps,
+            final_observation=final,
+            episode_index=index,
+            seed=index,
+            scene_index=index,
+            dataset=dataset,
+            env_options=config.env,
         )
 
     try:

@@ -14,7 +14,7 @@ import numpy as np
 
 from common.env.break_and_make import BreakAndMakeEnv
 from common.render.protocol import SceneRenderer
-from common.rollout.episode import Step, run_episode
+from common.rollout.episode import EpisodeRun, Step
 from common.rollout.policy import ExpertPolicy, Policy, PolicyInput
 
 METRICS = ("f1b", "f1e", "f1a", "aed")
@@ -59,34 +59,33 @@ def evaluate(
     expert_instructions: bool = False,
     env_options: dict[str, Any] | None = None,
     renderer: SceneRenderer | None = None,
-    on_episode: Callable[[int, list[Step]], None] | None = None,
+    on_episode: Callable[[int, list[Step], dict[str, Any]], None] | None = None,
     label: bool = False,
 ) -> list[EpisodeResult]:
     """Test scenes 0..episodes-1, episode i reset with seed i; the policy acts alone.
 
     With `expert_instructions` the expert plays the break phase (labels are computed only for that),
     and an expert that would give up in the make phase does not end the episode. `on_episode(i,
-    steps)` sees each episode's steps (the evaluator logs them to MCAP). With `label` the expert labels
-    every state too, for the log; the policy still acts alone (argmax scores are the same; the expert
-    draws from the episode's generator, so sampled heads draw differently).
+    steps, final_observation)` sees each episode's steps and the observation after its last step
+    (the evaluator logs them to MCAP, the final observation as the log's last frame). With `label`
+    the expert labels every state too, for the log; the policy still acts alone (argmax scores are the
+    same; the expert draws from the episode's generator, so sampled heads draw differently).
     """
     env = BreakAndMakeEnv(renderer=renderer, dataset=dataset, split="test", **(env_options or {}))
     actor: Policy = ExpertBreaksPolicyMakes(policy) if expert_instructions else policy
     results = []
     try:
         for index in range(episodes):
-            steps = list(
-                run_episode(
-                    env,
-                    actor,
-                    seed=index,
-                    index=index,
-                    label=label or expert_instructions,
-                    stop_on_give_up=False,
-                )
+            # run_episode's core, driven here to keep the observation after the last step.
+            run = EpisodeRun(
+                env, seed=index, index=index, label=label or expert_instructions, stop_on_give_up=False
             )
+            steps = []
+            while not run.ended:
+                (action,) = actor.act([run.input()], run.rng)
+                steps.append(run.advance(action, actor.version))
             if on_episode is not None:
-                on_episode(index, steps)
+                on_episode(index, steps, run.observation)
             last = steps[-1]
             assert last.scores is not None  # the env scores the step that ends an episode
             results.append(

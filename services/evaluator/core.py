@@ -11,6 +11,7 @@ import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -211,9 +212,10 @@ class EvaluatorCore:
         }
         with EpisodeLogWriter(self.mcap_path(version), metadata) as writer:
 
-            def logged(index: int, steps: list[Step]) -> None:
+            def logged(index: int, steps: list[Step], final: dict[str, Any]) -> None:
                 writer.write_episode(
                     steps,
+                    final_observation=final,
                     episode_index=index,
                     seed=index,
                     scene_index=index,

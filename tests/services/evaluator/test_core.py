@@ -81,6 +81,7 @@ def test_an_evaluation_reports_appends_a_row_and_logs_replayable_episodes(
     assert run["sample"] is False and run["labels"] is True
     assert run["policy_config"] == json.loads(weights_of(3).config)
     assert [e.seed for e in log.episodes] == [0, 1] and all(e.policy_version == 3 for e in log.episodes)
+    assert all(e.frames == e.steps + 1 for e in log.episodes)  # the final frame, as telemetry.md says
     means = {m: sum(e.scores[m] for e in log.episodes) / 2 for m in ("f1b", "f1e", "f1a", "aed")}
     assert means == pytest.approx({m: getattr(report, m) for m in means}, abs=1e-4)
     recorded = [log.read(e.episode_index, images=False) for e in log.episodes]
