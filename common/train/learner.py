@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import uuid
+from collections.abc import Sequence
 from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from common.train import checkpoint
 from common.train.checkpoint import write_atomic
 from common.train.config import TrainConfig, TrainConfigError
 from common.train.model import policy_config_for
-from common.wire.messages import SampleBatch, Weights
+from common.wire.messages import InstructionImage, SampleBatch, Transition, Weights
 
 PUBLISHED = "published.json"
 """The folder's record of the highest policy version ever published (written before each publication)."""
@@ -122,6 +123,8 @@ class LearnerCore:
         self.optimizer = adamw(self.model, config)
         self.train_steps = 0
         self.samples = 0
+        self.skipped_rows = 0
+        """Sample rows that could not be trained on and were skipped (this process)."""
         self.policy_version = 0
         """The newest version published (or, before this process's first publication, to publish)."""
         self.restored: dict[str, Any] | None = None
@@ -151,18 +154,28 @@ class LearnerCore:
     def step(self, batch: SampleBatch) -> dict[str, float]:
         """One AdamW step on the batch's transitions at `batch.inserted_total` env steps into the run.
 
-        Returns the loss, per-head losses and accuracies, grad norm, lr and `policy_lag_versions`.
+        A row that cannot be trained on (an image that does not decompress, a label outside the
+        policy's heads, a missing instruction image) is skipped and counted in `skipped_rows`: one
+        poisoned row must not cost the batch, nor a poisoned replay the run.
+
+        Returns the loss, per-head losses and accuracies, grad norm, lr, `policy_lag_versions` and
+        `skipped_rows` (of this batch).
 
         Raises:
-            WireError: ("bad_field") a batch that cannot be trained on: empty, an image that does not
-                decompress, a label outside the policy's heads. Nothing was trained or counted.
+            WireError: ("bad_field") a batch with no row to train on (empty, or every row bad). Nothing
+                was trained or counted but the skipped rows.
         """
         if not batch.transitions:
             raise WireError("bad_field", "an empty sample batch")
+        rows, instructions = batch.transitions, batch.instructions
         try:
-            policy_batch = collate(batch.transitions, batch.instructions, self.policy_config, self.device)
-        except PolicyError as exc:  # collate names the bad row
-            raise WireError("bad_field", f"a sample batch cannot be trained on: {exc}") from None
+            policy_batch = collate(rows, instructions, self.policy_config, self.device)
+        except PolicyError as exc:  # the rare path: find the rows that can be trained on, one by one
+            rows = tuple(t for t in rows if self._trainable(t, instructions))
+            self.skipped_rows += len(batch.transitions) - len(rows)
+            if not rows:
+                raise WireError("bad_field", f"no row of a sample batch can be trained on: {exc}") from None
+            policy_batch = collate(rows, instructions, self.policy_config, self.device)
         lr = self.lr_at(batch.inserted_total)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
@@ -177,14 +190,22 @@ class LearnerCore:
         norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
         self.optimizer.step()
         self.train_steps += 1
-        self.samples += len(batch.transitions)
-        acted = sum(t.policy_version for t in batch.transitions) / len(batch.transitions)
+        self.samples += len(rows)
+        acted = sum(t.policy_version for t in rows) / len(rows)
         return {
             **out.metrics(),
             "grad_norm": float(norm),
             "lr": lr,
             "policy_lag_versions": self.policy_version - acted,
+            "skipped_rows": float(len(batch.transitions) - len(rows)),
         }
+
+    def _trainable(self, row: Transition, instructions: Sequence[InstructionImage]) -> bool:
+        try:
+            collate([row], instructions, self.policy_config)
+        except PolicyError:
+            return False
+        return True
 
     # -- publishing and checkpoints --------------------------------------------------------------
 

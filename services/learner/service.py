@@ -136,6 +136,12 @@ class LearnerService:
             self.why = f"a sample batch was rejected ({exc.reason})"
             self.idle_rounds += 1
             return False
+        for row in range(int(figures["skipped_rows"])):  # counted per row, logged (sparsely) once a batch
+            self.rejected.record(
+                "bad_row",
+                None if row else "skipped %d rows of a sample batch: they cannot be trained on",
+                int(figures["skipped_rows"]),
+            )
         self._export(figures, len(batch.transitions))
         self._frames = batch.inserted_total
         if self.core.should_publish:

@@ -111,13 +111,24 @@ def test_a_batch_that_cannot_be_trained_on_is_refused_uncounted(tmp_path: Path, 
     core = make("rc2-cpu", tmp_path)
     good = sample(2)
     empty = SampleBatch((), (), 0, 0)
-    bad_label = replace(good, transitions=(replace(good.transitions[0], shape=10_000), good.transitions[1]))
+    bad_label = replace(good, transitions=tuple(replace(t, shape=10_000) for t in good.transitions))
     bad_image = replace(good, transitions=(replace(good.transitions[0], image=b"not zstd"),))
     for batch, expected in ((empty, "empty"), (bad_label, "shape"), (bad_image, "zstd")):
         with pytest.raises(WireError, match=expected) as caught:
             core.step(batch)
         assert caught.value.reason == "bad_field"
-    assert (core.train_steps, core.samples) == (0, 0)
+    assert (core.train_steps, core.samples, core.skipped_rows) == (0, 0, 3)
+
+
+def test_a_poisoned_row_is_skipped_and_the_rest_trained_on(tmp_path: Path, sample: Sampler) -> None:
+    core = make("rc2-cpu", tmp_path)
+    good = sample(4)
+    rows = list(good.transitions)
+    rows[1] = replace(rows[1], mode=99)  # a label outside every head, as a client on the bus may send
+    rows[2] = replace(rows[2], image=b"\x28\xb5\x2f\xfd" + bytes(22))  # junk after the zstd magic
+    figures = core.step(replace(good, transitions=tuple(rows)))
+    assert figures["skipped_rows"] == 2.0 and (core.train_steps, core.samples, core.skipped_rows) == (1, 2, 2)
+    assert core.step(good)["skipped_rows"] == 0.0
 
 
 def test_bad_settings_are_named() -> None:
