@@ -83,22 +83,26 @@ services:
     volumes:
       - ./prometheus/prometheus.yml:/etc/prometheus/prometheus.yml:ro
       - prometheus:/prometheus
-    ports: ["9090:9090"]
+    # This host only unless INET_PUBLISH_ADDR says otherwise (0.0.0.0: every interface).
+    ports: ["${INET_PUBLISH_ADDR:-127.0.0.1}:9090:9090"]
 
   grafana:
     image: grafana/grafana:11.6.0
     restart: on-failure
     depends_on: [prometheus]
     environment:
-      # A local dashboard: anonymous viewers see it without a login (the admin login stays admin/admin).
+      # A local dashboard: anonymous viewers see it without a login and cannot edit it; no admin
+      # account is made, so there is no default admin password to leave unchanged.
       GF_AUTH_ANONYMOUS_ENABLED: "true"
       GF_AUTH_ANONYMOUS_ORG_ROLE: Viewer
+      GF_SECURITY_DISABLE_INITIAL_ADMIN_CREATION: "true"
+      GF_USERS_ALLOW_SIGN_UP: "false"
       GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH: /etc/grafana/dashboards/instructionet.json
     volumes:
       - ./grafana/provisioning:/etc/grafana/provisioning:ro
       - ./grafana/dashboards:/etc/grafana/dashboards:ro
       - grafana:/var/lib/grafana
-    ports: ["3000:3000"]
+    ports: ["${INET_PUBLISH_ADDR:-127.0.0.1}:3000:3000"]
 
 volumes:
   replay:
