@@ -165,7 +165,12 @@ def run_once(make_bus: Callable[[], Bus], numbered: Sequence[Numbered], router_p
     """An actor per `numbered` sends all its batches to a fresh replay; the run's figures."""
     with tempfile.TemporaryDirectory() as folder:
         replay_bus = make_bus()
-        service = ReplayService(replay_bus, RUN, ReplayCore(folder, CAPACITY))
+        # The insert queue holds every actor's whole window: a full queue drops a batch for its actor
+        # to resend RESEND_AFTER later, which would time the overload policy (tested in
+        # tests/services/replay), not the bus.
+        service = ReplayService(
+            replay_bus, RUN, ReplayCore(folder, CAPACITY), queue_size=WINDOW * len(numbered)
+        )
         senders = [_Actor(make_bus(), item) for item in numbered]
         total = sum(len(item.batches) for item in numbered)
         try:
@@ -188,9 +193,12 @@ def run_once(make_bus: Callable[[], Bus], numbered: Sequence[Numbered], router_p
                     raise RuntimeError(f"{sender.name} failed") from sender.error
             # An actor may hold its last Ack before the replay's publish call has returned, and a resent
             # batch may still be on its way: closing the session under a callback fails in the zenoh
-            # binding ("Already borrowed"), so wait until the replay has answered every message.
+            # binding ("Already borrowed"), so wait until the replay has answered or refused every message.
             messages = sum(s.sent_messages for s in senders)
-            _wait_for("the replay's last ack", lambda: service.acked >= messages)
+            _wait_for(
+                "the replay's last answer",
+                lambda: service.acked + sum(service.rejected.values()) >= messages,
+            )
             if service.core.store.inserted != total * BATCH:
                 raise RuntimeError(f"the replay stored {service.core.store.inserted} transitions")
         finally:
