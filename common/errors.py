@@ -56,5 +56,20 @@ class WireError(InstructioNetError, ValueError):
         super().__init__(f"{reason}: {message}")
 
 
+class BadRowError(InstructioNetError, ValueError):
+    """A transition that cannot be trained on (`common.wire.validate`).
+
+    Attributes:
+        row: its index in the batch.
+        field: the Transition field at fault ("image", "color", "click_mask", ...; "instruction" for its
+            instruction image).
+    """
+
+    def __init__(self, row: int, field: str, message: str) -> None:
+        self.row = row
+        self.field = field
+        super().__init__(message)
+
+
 class EpisodeLogError(InstructioNetError, ValueError):
     """A missing, corrupt, truncated or foreign MCAP episode log, or an episode it does not hold."""

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import pytest
 
@@ -119,3 +120,61 @@ def follow(process: subprocess.Popen[str], keep: int = 200) -> Followed:
     that run services for minutes follow them (and show the kept lines when something fails).
     """
     return Followed(process, keep)
+
+
+SPOILS = {
+    "label": "color",
+    "empty_mask": "click_mask",
+    "image_frame": "image",
+    "instruction_image": "instruction",
+    "mask_size": "click_mask",
+}
+"""The kinds of row that cannot be trained on (`spoiled`) -> the field each one is refused by."""
+
+
+def spoiled(batch: Any, kind: str) -> tuple[Any, int]:
+    """`batch` (a TransitionBatch) with one row that cannot be trained on, and that row's index.
+
+    Kinds (SPOILS): a colour outside every palette, an empty click mask where the mode reads a click,
+    an image frame of another size, the row's instruction image of another size, and a click mask
+    one byte short: the Transition constructor refuses that one, so it is built around it (the codec
+    refuses it on the wire).
+    """
+    from dataclasses import replace
+
+    import numpy as np
+
+    from common.wire.images import compress_image
+    from common.wire.labels import MAX_PALETTE
+    from common.wire.messages import TransitionBatch
+    from common.wire.validate import NEEDS
+
+    rows, images = list(batch.transitions), list(batch.instructions)
+    small = compress_image(np.zeros((16, 16, 3), np.uint8))
+    if kind == "instruction_image":
+        row = next(i for i, t in enumerate(rows) if t.instruction)
+        at = next(
+            i
+            for i, m in enumerate(images)
+            if (m.episode_id, m.digest) == (rows[row].episode_id, rows[row].instruction)
+        )
+        images[at] = replace(images[at], image=small)
+    else:
+        row = (
+            next(i for i, t in enumerate(rows) if t.mode in NEEDS["click"])
+            if "mask" in kind
+            else len(rows) // 2
+        )
+        t = rows[row]
+        if kind == "label":
+            rows[row] = replace(t, color=MAX_PALETTE)
+        elif kind == "empty_mask":
+            rows[row] = replace(t, click_mask=bytes(len(t.click_mask)))
+        elif kind == "image_frame":
+            rows[row] = replace(t, image=small)
+        elif kind == "mask_size":
+            rows[row] = replace(t)
+            object.__setattr__(rows[row], "click_mask", t.click_mask[:-1])
+        else:
+            raise ValueError(f"no such spoil {kind!r}")
+    return TransitionBatch(batch.actor_run_id, batch.seq, tuple(rows), tuple(images)), row

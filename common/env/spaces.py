@@ -12,20 +12,11 @@ from gymnasium import spaces
 from common.bricks.rotations import ORTHOGONAL_ROTATIONS
 from common.scene.edits import TRANSLATE_DISTANCES
 from common.scene.scene import WORLD_LIMIT
-
-
-class Mode(IntEnum):
-    """Action primitives (paper section 3.1 plus the instruction stack)."""
-
-    ROTATE = 0
-    TRANSLATE = 1
-    INSERT = 2
-    ASSEMBLE = 3
-    DISASSEMBLE = 4
-    PUSH = 5
-    POP = 6
-    PHASE = 7
-    DONE = 8
+from common.wire.labels import (
+    BUTTONS,
+    MODE_KEYS,
+    Mode,
+)  # on the wire's floor (the replay reads labels); re-exported
 
 
 class Phase(IntEnum):
@@ -66,20 +57,6 @@ NUM_TRANSLATIONS = 3 * 2 * len(TRANSLATE_DISTANCES)
 """Translation index t: axis t // 10 of the camera-aligned frame, sign + if t % 10 < 5, distance t % 5."""
 MAX_SNAP_ID = 1023
 MAX_COLOR_CODE = 10_000
-
-
-MODE_KEYS: dict[Mode, tuple[str, ...]] = {
-    Mode.ROTATE: ("button", "click", "rotation"),
-    Mode.TRANSLATE: ("button", "click", "translation"),
-    Mode.INSERT: ("shape", "color"),
-    Mode.ASSEMBLE: ("button", "click", "release"),
-    Mode.DISASSEMBLE: ("button", "click"),
-    Mode.PUSH: (),
-    Mode.POP: (),
-    Mode.PHASE: (),
-    Mode.DONE: (),
-}
-"""The keys each mode reads besides `mode` (validated strictly); the other keys are ignored."""
 
 ACTION_KEYS = ("mode", "rotation", "translation", "shape", "color", "button", "click", "release")
 
@@ -164,7 +141,7 @@ def action_space(height: int, width: int, num_shapes: int, num_colors: int) -> s
             "translation": spaces.Discrete(NUM_TRANSLATIONS),
             "shape": spaces.Discrete(num_shapes + 1),
             "color": spaces.Discrete(num_colors),
-            "button": spaces.Discrete(2),
+            "button": spaces.Discrete(BUTTONS),
             "click": spaces.MultiDiscrete([height, width]),
             "release": spaces.MultiDiscrete([height, width]),
         }

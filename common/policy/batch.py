@@ -8,19 +8,16 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from common.env.spaces import MODE_KEYS, Mode
-from common.errors import PolicyError
+from common.errors import BadRowError, PolicyError
 from common.policy.config import PolicyConfig
-from common.policy.network import PARAMETERS, Choices, head_sizes
+from common.policy.network import PARAMETERS, Choices
 from common.policy.obs import ObsTensors, images_to_float
 from common.wire.images import decompress_image
 from common.wire.messages import InstructionImage, Transition
+from common.wire.validate import Limits, check_rows
 
 LABELS = ("mode", *PARAMETERS)
 """The discrete label of every row, one Transition field and one head each."""
-
-_NEEDS = {name: np.array([name in MODE_KEYS[mode] for mode in Mode]) for name in ("click", "release")}
-"""Per mode, whether its label needs a click (release) pixel, so its mask must hold one."""
 
 
 @dataclass(frozen=True)
@@ -62,7 +59,9 @@ def collate(
     """Decompress wire transitions into one PolicyBatch on `device`, every field stacked once.
 
     Each distinct instruction image is decompressed once, however many rows show it; masks are
-    unpacked for the whole batch in one call. Images travel to the device as uint8.
+    unpacked for the whole batch in one call. Images travel to the device as uint8. The rows are
+    first checked with the replay's own check (`common.wire.validate.check_rows`) at the model's
+    sizes, so a learner takes what a replay with those limits takes.
 
     Args:
         transitions: the rows (a TransitionBatch's or a SampleBatch's).
@@ -72,61 +71,43 @@ def collate(
 
     Raises:
         PolicyError: an empty batch, an image of another size than the model's or that does not
-            decompress, a missing instruction image, a missing recolor pair, a label outside its head,
-            or an empty mask where the expert's mode needs a pixel. The
+            decompress, a missing instruction image, a missing recolor pair or one outside the palette,
+            a label outside its head, or an empty mask where the expert's mode needs a pixel. The
             message names the row.
     """
     if not transitions:
         raise PolicyError("collate needs at least one transition")
     size = config.image_size
     shape = (size, size, 3)
+    instructions = tuple(instructions)
+    try:
+        check_rows(transitions, instructions, limits_of(config))
+    except BadRowError as exc:
+        raise PolicyError(str(exc)) from None
     rows = len(transitions)
     images = np.empty((rows, *shape), np.uint8)
     targets = np.zeros((rows, *shape), np.uint8)  # the empty stack's image is zeros
     named = {(i.episode_id, i.digest): i for i in instructions}
     decoded: dict[tuple[int, bytes], np.ndarray] = {}
     for row, t in enumerate(transitions):
-        where = f"row {row} (transition {t.episode_id}/{t.index})"
-        if tuple(t.image_shape) != shape:
-            raise PolicyError(f"{where}: a {tuple(t.image_shape)} image, the model reads {shape}")
         try:
             images[row] = decompress_image(t.image, shape)
             if t.instruction:
                 key = (t.episode_id, t.instruction)
                 if key not in decoded:
-                    if key not in named:
-                        raise PolicyError(f"{where}: its instruction image is not in the batch")
                     decoded[key] = decompress_image(named[key].image, shape)
                 targets[row] = decoded[key]
-        except ValueError as exc:
-            if isinstance(exc, PolicyError):
-                raise
-            raise PolicyError(f"{where}: {exc}") from None
+        except ValueError as exc:  # a frame whose header and blocks are sound but whose data is not
+            raise PolicyError(f"row {row} (transition {t.episode_id}/{t.index}): {exc}") from None
     labels = np.array([[getattr(t, name) for name in LABELS] for t in transitions], np.int64)
-    sizes = head_sizes(config)
-    for column, name in enumerate(LABELS):
-        bad = np.flatnonzero((labels[:, column] < 0) | (labels[:, column] >= sizes[name]))
-        if bad.size:
-            raise PolicyError(
-                f"row {bad[0]}: {name} {labels[bad[0], column]} is outside the head's 0..{sizes[name] - 1}"
-            )
     pixels, masks = {}, {}
-    for name in ("click", "release"):  # a Transition's pixels and mask sizes fit its image (messages.py)
+    for name in ("click", "release"):
         pixel = np.array([getattr(t, name) for t in transitions], np.int64)
         packed = np.frombuffer(b"".join(getattr(t, f"{name}_mask") for t in transitions), np.uint8)
         mask = np.unpackbits(packed.reshape(rows, -1), axis=1, count=size * size).reshape(rows, size, size)
-        empty = np.flatnonzero(_NEEDS[name][labels[:, 0]] & ~mask.any(axis=(1, 2)))
-        if empty.size:
-            mode = Mode(int(labels[empty[0], 0])).name.lower()
-            raise PolicyError(f"row {empty[0]}: {mode} needs a {name} pixel but its mask is empty")
         pixels[name], masks[name] = pixel, mask.view(bool)
     recolor = None
     if config.recolor:
-        missing = [row for row, t in enumerate(transitions) if t.recolor is None or len(t.recolor) != 2]
-        if missing:
-            raise PolicyError(
-                f"row {missing[0]}: the model reads a recolor (from, to) pair, the row has none"
-            )
         recolor = torch.tensor([t.recolor for t in transitions], dtype=torch.int64, device=device)
     obs = ObsTensors(
         images_to_float(torch.from_numpy(images).to(device)),
@@ -145,3 +126,9 @@ def collate(
         torch.from_numpy(masks["click"]).to(device),
         torch.from_numpy(masks["release"]).to(device),
     )
+
+
+def limits_of(config: PolicyConfig) -> Limits:
+    """What a row must hold for a model of `config` to train on it (`common.wire.validate.Limits`)."""
+    size = config.image_size
+    return Limits(config.num_shapes, config.num_colors, (size, size, 3), config.recolor)

@@ -8,15 +8,13 @@ from enum import StrEnum
 from typing import Any
 
 from common.errors import PolicyError
+from common.wire.labels import SHAPES  # the shape head's size, on the wire's floor; re-exported
 
 PATCH = 16
 """Patch size in pixels (paper: 16x16); the DPT's resampling steps are built for it."""
 
 RC_COLORS = 6
 """Palette size of the RC datasets (common.data.registry): the default colour head."""
-
-SHAPES = 69
-"""Shape head size: class ids 0..68 (the env's action space, num_shapes + 1; 0 means none)."""
 
 
 class CursorLoss(StrEnum):

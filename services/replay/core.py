@@ -1,34 +1,113 @@
 """The replay service's core, without its bus: durable de-duplicated inserts, acks, rate-limited samples.
 
-A TransitionBatch is acknowledged only once it is in the journal (fsynced): the journal record is
-the batch's wire encoding as received. A restart replays the journal into the store, so it comes
+A TransitionBatch is checked first, every row (`common.wire.validate`): one row that cannot be
+trained on refuses the whole batch, which is neither journaled nor acknowledged (`BadBatch`). A
+batch is acknowledged only once it is in the journal (fsynced): the journal record is the batch's
+wire encoding as received. A restart replays the journal into the store, so it comes
 back with the same contents, counters and de-duplication state; a batch that was being written when
 the process died was never acknowledged, and its actor resends it. FIFO eviction in the store lets
-the journal drop whole segments whose batches are all evicted.
+the journal drop whole segments whose batches are all evicted. A journaled record that does not
+decode, or fails the check (written by an older version), is quarantined at open:
+skipped, logged with its segment and offset, and copied aside within a budget (`Quarantine`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import logging
+import os
 import threading
 from collections import OrderedDict, deque
 from pathlib import Path
 
 import numpy as np
 
-from common.errors import InstructioNetError
+from common.errors import BadRowError, InstructioNetError, WireError
 from common.train.replay import ReplayStore
-from common.wire.codec import decode, encode
+from common.wire.codec import decode, encode, excerpt
 from common.wire.messages import Ack, SampleBatch, TransitionBatch
-from services.replay.journal import Journal
+from common.wire.validate import Limits, check_rows
+from services.replay.journal import Journal, Record
 from services.replay.limiter import RateLimitTimeout, SamplesPerInsert
+
+log = logging.getLogger(__name__)
 
 DIGESTS = 65536
 """Content digests of the newest batches kept to tell a resend from a conflict (16 B each)."""
 
+QUARANTINE_FILES = 256
+"""Bad journal records the quarantine folder keeps at most (beyond: logged and counted, not copied)."""
+
+QUARANTINE_BYTES = 256 << 20
+"""Bytes the quarantine folder holds at most, so a journal full of garbage cannot fill the disk twice."""
+
+QUARANTINE_LOG = 16
+"""Quarantined records logged one line each at an open; the rest are summed up in one line."""
+
 
 class BatchConflict(InstructioNetError, ValueError):
     """A (actor_run_id, seq) already stored arrived again with other content: never acknowledged."""
+
+
+class BadBatch(InstructioNetError, ValueError):
+    """A batch with a row that cannot be trained on (`common.wire.validate`): never acknowledged.
+
+    Nothing of it is stored or journaled, so the sender's counters show it unacknowledged.
+
+    Attributes:
+        row, field: the first row at fault and its field (`BadRowError`).
+    """
+
+    def __init__(self, row: int, field: str, message: str) -> None:
+        self.row = row
+        self.field = field
+        super().__init__(message)
+
+
+class Quarantine:
+    """Bad journal records copied aside as `<segment>-<offset>.bin` in `folder`, within a budget.
+
+    What the folder already holds (from earlier opens) counts against the budget; a record already
+    there (the journal still holds it) is not copied again.
+
+    Args:
+        folder: where the copies go (created at the first one).
+        max_files, max_bytes: the budget; a record that does not fit is logged and counted, not copied.
+    """
+
+    def __init__(
+        self, folder: Path, max_files: int = QUARANTINE_FILES, max_bytes: int = QUARANTINE_BYTES
+    ) -> None:
+        self.folder = folder
+        self.max_files = max_files
+        self.max_bytes = max_bytes
+        held = list(folder.glob("*.bin")) if folder.is_dir() else []
+        self.files = len(held)
+        self.bytes = sum(path.stat().st_size for path in held)
+
+    def keep(self, record: Record) -> str:
+        """Copy a record's payload aside (unless the budget is spent); what became of it, for the log."""
+        path = self.folder / f"{record.segment.stem}-{record.offset}.bin"
+        if path.exists():
+            return f"already in {path}"
+        if self.files >= self.max_files or self.bytes + len(record.payload) > self.max_bytes:
+            return (
+                f"not copied: the quarantine holds {self.files} files, {self.bytes} bytes "
+                f"(at most {self.max_files}, {self.max_bytes})"
+            )
+        partial = path.with_suffix(".part")
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            partial.write_bytes(record.payload)
+            os.replace(partial, path)
+        except OSError as exc:  # a full disk must not stop the restore
+            with contextlib.suppress(OSError):
+                partial.unlink(missing_ok=True)
+            return f"not copied: {exc}"
+        self.files += 1
+        self.bytes += len(record.payload)
+        return f"copied to {path}"
 
 
 def batch_digest(batch: TransitionBatch) -> bytes:
@@ -101,6 +180,10 @@ class ReplayCore:
         limiter: the samples-per-insert limiter, or None for no rate limit.
         sync: fsync each insert before acknowledging it (turn off only in tests of other parts).
         segment_bytes: journal segment size.
+        limits: what a row must hold to be stored (`common.wire.validate.Limits`; the default is the
+            widest any run has).
+        quarantine: where bad journal records go at open (default: `folder/quarantine`, the default
+            budget).
     """
 
     def __init__(
@@ -111,22 +194,27 @@ class ReplayCore:
         *,
         sync: bool = True,
         segment_bytes: int = 64 << 20,
+        limits: Limits | None = None,
+        quarantine: Quarantine | None = None,
     ) -> None:
         self.store = ReplayStore(capacity)
         self.limiter = limiter
+        self.limits = Limits() if limits is None else limits
         self._insert_lock = threading.Lock()
         self._store_lock = threading.Lock()
         self.seen = SeenBatches()
         self.duplicates = 0
         self.conflicts = 0
+        self.refused = 0
+        """Batches refused for a row that cannot be trained on (`BadBatch`)."""
+        self.quarantined = 0
+        """Journal records quarantined at open."""
         self._digests: OrderedDict[tuple[str, int], bytes] = OrderedDict()
         """(actor_run_id, seq) -> content digest of the newest DIGESTS batches stored."""
         self._records: deque[tuple[int, int]] = deque()
         """(journal record number, store insert count after it) of every batch still journaled."""
         self.journal = Journal(Path(folder) / "journal", segment_bytes=segment_bytes, sync=sync)
-        for number, payload in self.journal.records():
-            journaled = decode(payload, TransitionBatch)
-            self._apply(number, journaled, batch_digest(journaled))
+        self._restore(Quarantine(Path(folder) / "quarantine") if quarantine is None else quarantine)
         self.seen.settle()
         self._evict()
         if limiter is not None:
@@ -147,7 +235,19 @@ class ReplayCore:
             BatchConflict: that (actor_run_id, seq) is stored with other content (a forger came first,
                 or a sender reuses seqs): nothing is stored, and it is not acknowledged as a duplicate,
                 so the sender's counters show it.
+            BadBatch: a row that cannot be trained on under `limits`: nothing of the batch is stored
+                or acknowledged. Checked before anything else.
         """
+        try:
+            check_rows(batch.transitions, batch.instructions, self.limits)
+        except BadRowError as exc:
+            with self._insert_lock:
+                self.refused += 1
+            raise BadBatch(
+                exc.row,
+                exc.field,
+                f"batch {excerpt(batch.actor_run_id)}/{batch.seq}, field {exc.field}: {exc}",
+            ) from None
         digest = batch_digest(batch)
         key = (batch.actor_run_id, batch.seq)
         with self._insert_lock:
@@ -189,6 +289,39 @@ class ReplayCore:
     def close(self) -> None:
         """Close the journal."""
         self.journal.close()
+
+    def _restore(self, quarantine: Quarantine) -> None:
+        """Replay the journal into the store; quarantine each record that does not decode or check."""
+        for record in self.journal.located():
+            try:
+                journaled = decode(record.payload, TransitionBatch)
+                check_rows(journaled.transitions, journaled.instructions, self.limits)
+            except (WireError, BadRowError) as exc:
+                self.quarantined += 1
+                if self.quarantined <= QUARANTINE_LOG:
+                    log.warning(
+                        "quarantined journal record %d (%s, byte %d, %d bytes): %s; %s",
+                        record.number,
+                        record.segment.name,
+                        record.offset,
+                        len(record.payload),
+                        str(exc)[:200],
+                        quarantine.keep(record),
+                    )
+                else:
+                    quarantine.keep(record)
+                continue
+            self._apply(record.number, journaled, batch_digest(journaled))
+        if self.quarantined > QUARANTINE_LOG:
+            log.warning(
+                "quarantined %d journal records in all (%d not logged one by one); the quarantine in %s "
+                "holds %d files, %d bytes",
+                self.quarantined,
+                self.quarantined - QUARANTINE_LOG,
+                quarantine.folder,
+                quarantine.files,
+                quarantine.bytes,
+            )
 
     def _apply(self, number: int, batch: TransitionBatch, digest: bytes) -> None:
         self._digests[(batch.actor_run_id, batch.seq)] = digest

@@ -15,7 +15,7 @@ import struct
 import zlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, NamedTuple
 
 from common.errors import InstructioNetError
 
@@ -27,6 +27,17 @@ MAX_RECORD = 256 << 20
 
 class JournalError(InstructioNetError, OSError):
     """A journal that cannot be read back: corruption before its tail, or an unusable folder."""
+
+
+class Record(NamedTuple):
+    """One journal record and where it lies."""
+
+    number: int
+    segment: Path
+    """Its segment file."""
+    offset: int
+    """Byte offset of its frame (length, CRC) in the segment."""
+    payload: bytes
 
 
 class Journal:
@@ -123,10 +134,15 @@ class Journal:
 
     def records(self) -> Iterator[tuple[int, bytes]]:
         """(record number, payload) of every record held, oldest first."""
+        for record in self.located():
+            yield record.number, record.payload
+
+    def located(self) -> Iterator[Record]:
+        """Every record held with where it lies (segment file, byte offset of its frame), oldest first."""
         for first, _ in self._segments:
             path = self.folder / f"{first:020d}{_SUFFIX}"
-            for number, (payload, _) in enumerate(self._frames(path, last=False), start=first):
-                yield number, payload
+            for number, (payload, end) in enumerate(self._frames(path, last=False), start=first):
+                yield Record(number, path, end - len(payload) - _FRAME.size, payload)
 
     # -- writing ---------------------------------------------------------------------------------
 

@@ -8,8 +8,9 @@ from prometheus_client import CollectorRegistry, Counter, Gauge
 class ReplayMetrics:
     """What the replay service exports; each service gets its own registry (no global state in tests).
 
-    Labels are bounded: `reason` takes the codec's rejection reasons plus "rate_limited" and
-    "overloaded", `result` "stored" or "duplicate", and `side` "insert" or "sample".
+    Labels are bounded: `reason` takes the codec's rejection reasons plus "rate_limited", "overloaded",
+    "too_many", "conflict" and "bad_row", `result` "stored" or "duplicate", and `side` "insert" or
+    "sample".
     """
 
     def __init__(self, registry: CollectorRegistry | None = None) -> None:
@@ -23,6 +24,11 @@ class ReplayMetrics:
             "inet_replay_blocked_seconds", "Time spent waiting in the rate limiter", ["side"], registry=r
         )
         self.size = Gauge("inet_replay_size", "Transitions held", registry=r)
+        self.quarantined = Gauge(
+            "inet_replay_quarantined_records",
+            "Journal records quarantined when the journal was opened",
+            registry=r,
+        )
         self.samples_per_insert = Gauge(
             "inet_replay_samples_per_insert", "Transitions served per transition stored", registry=r
         )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import msgpack
@@ -14,9 +15,11 @@ from common.rollout.policy import ExpertPolicy
 from common.train.transitions import batch_from_steps
 from common.wire.codec import decode, encode
 from common.wire.messages import TransitionBatch
-from services.replay.core import BatchConflict, ReplayCore, SeenBatches
+from services.replay import core as core_module
+from services.replay.core import BadBatch, BatchConflict, Quarantine, ReplayCore, SeenBatches
 from services.replay.limiter import RateLimitTimeout, SamplesPerInsert
 from tests.fakes import FakeRenderer
+from tests.helpers import SPOILS, spoiled
 
 
 @pytest.fixture(scope="module")
@@ -150,3 +153,97 @@ def test_a_seq_that_comes_again_with_other_content_is_a_conflict_never_a_duplica
 
 def _reordered_batch(batch: TransitionBatch) -> TransitionBatch:
     return decode(_reordered(encode(batch)), TransitionBatch)
+
+
+@pytest.mark.parametrize("kind", list(SPOILS))
+def test_a_batch_with_one_bad_row_is_refused_whole_and_never_journaled(
+    tmp_path: Path, steps: list[Step], kind: str
+) -> None:
+    core = ReplayCore(tmp_path, capacity=10_000)
+    first, second = _batches(steps)[:2]
+    core.insert(first)
+    bad, row = spoiled(second, kind)
+    with pytest.raises(BadBatch, match=rf"^batch 'actor-a'/1, field {SPOILS[kind]}: row {row}\b") as refused:
+        core.insert(bad)
+    assert (refused.value.row, refused.value.field) == (row, SPOILS[kind])
+    assert len(core.store) == len(first.transitions) and len(core.journal) == 1 and core.refused == 1
+    assert not core.insert(second).duplicate  # the bad batch left no trace under its (actor, seq)
+    core.close()
+    assert len(ReplayCore(tmp_path, capacity=10_000).store) == len(first.transitions + second.transitions)
+
+
+def _journal_with_bad_records(
+    tmp_path: Path, steps: list[Step]
+) -> tuple[list[TransitionBatch], bytes, bytes]:
+    """Batches 0 and 2 journaled by the core, and between them two records written by hand.
+
+    One does not decode; the other is batch 1 with a colour outside every palette, which decodes but
+    fails the check.
+    """
+    batches = _batches(steps)[:3]
+    core = ReplayCore(tmp_path, capacity=10_000)
+    core.insert(batches[0])
+    garbage, unchecked = b"\x93not a batch", encode(spoiled(batches[1], "label")[0])
+    core.journal.append([garbage])
+    core.journal.append([unchecked])
+    core.insert(batches[2])
+    core.close()
+    return batches, garbage, unchecked
+
+
+def test_a_bad_journal_record_is_quarantined_on_open_and_the_rest_restored(
+    tmp_path: Path, steps: list[Step], caplog: pytest.LogCaptureFixture
+) -> None:
+    batches, garbage, unchecked = _journal_with_bad_records(tmp_path, steps)
+    with caplog.at_level(logging.WARNING, logger="services.replay.core"):
+        core = ReplayCore(tmp_path, capacity=10_000)
+    assert core.quarantined == 2 and len(core.store) == len(batches[0].transitions + batches[2].transitions)
+    segment = next((tmp_path / "journal").glob("*.seg"))
+    where = {r.payload: r for r in core.journal.located()}
+    lines = [r.getMessage() for r in caplog.records if "quarantined" in r.getMessage()]
+    assert len(lines) == 2
+    for line, payload, why in zip(
+        lines, (garbage, unchecked), ("not_msgpack", "row 4: color 64"), strict=True
+    ):
+        record = where[payload]
+        assert f"record {record.number} ({segment.name}, byte {record.offset}," in line and why in line, line
+        copy = tmp_path / "quarantine" / f"{segment.stem}-{record.offset}.bin"
+        assert copy.read_bytes() == payload and f"copied to {copy}" in line
+    # Batch 1 was acknowledged when it was journaled, and the seqs on either side fold the watermark
+    # over it: a resend is acknowledged as a duplicate, as before the restart.
+    assert core.insert(batches[1]).duplicate
+    core.close()
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="services.replay.core"):
+        again = ReplayCore(tmp_path, capacity=10_000)  # the journal still holds them: not copied twice
+    assert again.quarantined == 2 and len(list((tmp_path / "quarantine").iterdir())) == 2
+    assert "already in" in caplog.text and len(again.store) == 2 * 8
+    again.close()
+
+
+def test_the_quarantine_is_bounded_in_files_bytes_and_log_lines(
+    tmp_path: Path, steps: list[Step], caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(core_module, "QUARANTINE_LOG", 3)
+    core = ReplayCore(tmp_path, capacity=10_000)
+    core.insert(_batches(steps)[0])
+    core.journal.append([bytes([i]) * 10 for i in range(5)] + [b"x" * 100])
+    core.close()
+    with caplog.at_level(logging.WARNING, logger="services.replay.core"):
+        core = ReplayCore(tmp_path, capacity=10_000, quarantine=Quarantine(tmp_path / "q", 4, 35))
+    assert core.quarantined == 6 and len(core.store) == 8
+    assert sorted(p.stat().st_size for p in (tmp_path / "q").iterdir()) == [10, 10, 10]  # 35 bytes at most
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 4 and "copied to" in lines[2]
+    assert "quarantined 6 journal records in all (3 not logged one by one)" in lines[3]
+    assert "holds 3 files, 30 bytes" in lines[3]
+    core.close()
+    fresh = Quarantine(tmp_path / "q", 4, 1 << 20)  # what is already there counts: one file more at most
+    ReplayCore(tmp_path, capacity=10_000, quarantine=fresh).close()
+    assert (fresh.files, fresh.bytes) == (4, 40)
+    (tmp_path / "not-a-folder").write_bytes(b"")
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="services.replay.core"):  # a copy that fails is logged
+        unusable = ReplayCore(tmp_path, capacity=10_000, quarantine=Quarantine(tmp_path / "not-a-folder"))
+    assert unusable.quarantined == 6 and len(unusable.store) == 8 and "not copied: [Errno" in caplog.text
+    unusable.close()

@@ -92,3 +92,20 @@ def test_oversized_records_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="limited"):
         journal.append([bytes(257 << 20)])
     assert len(journal) == 0
+
+
+def test_records_are_located_by_segment_file_and_byte_offset(tmp_path: Path) -> None:
+    journal = Journal(tmp_path, segment_bytes=90)
+    journal.append([b"a" * 40, b"b" * 40])
+    journal.append([b"c" * 40])  # the second segment
+    found = list(journal.located())
+    first, second = f"{0:020d}.seg", f"{2:020d}.seg"
+    assert [(r.number, r.segment.name, r.offset) for r in found] == [
+        (0, first, 0),
+        (1, first, 48),
+        (2, second, 0),
+    ]
+    for record in found:
+        frame = record.segment.read_bytes()[record.offset :]
+        assert frame[8 : 8 + len(record.payload)] == record.payload
+    assert [(r.number, r.payload) for r in found] == _records(journal)

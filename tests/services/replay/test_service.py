@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -19,11 +20,12 @@ from common.wire import topics
 from common.wire.codec import DEFAULT_MAX_BYTES, decode, encode
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import Ack, SampleBatch, SampleRequest
+from services.actor.outbox import Outbox
 from services.replay.core import ReplayCore
 from services.replay.limiter import SamplesPerInsert
 from services.replay.service import ReplayService
 from tests.fakes import FakeRenderer
-from tests.helpers import bad_payloads
+from tests.helpers import SPOILS, bad_payloads, spoiled
 
 RUN = "test"
 
@@ -198,3 +200,34 @@ def test_inserts_waiting_in_the_limiter_never_hold_the_bus_and_overflow_is_left_
     assert service.acked == 4 and len(core.store) == 16
     service.close()
     client.close()
+
+
+@pytest.mark.parametrize("kind", list(SPOILS))
+def test_a_batch_with_one_bad_row_is_refused_whole_and_its_actor_sees_it_unacked(
+    tmp_path: Path, steps: list[Step], kind: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    network = InProcessNetwork()
+    service = ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path, 1000))
+    actor = InProcessBus(network)
+    outbox = Outbox("actor-a", resend_after=1.0)
+    actor.subscribe(topics.acks(RUN, "actor-a"), lambda key, payload: outbox.ack(decode(payload, Ack)))
+    batch = outbox.add(steps[:8], now=0.0)
+    bad, row = spoiled(batch, kind)
+    with caplog.at_level(logging.WARNING, logger="services.replay.service"):
+        actor.publish(topics.transitions(RUN), encode(bad))
+        _wait(lambda: sum(service.rejected.values()) == 1)
+    # A short mask is no Transition at all: the codec refuses it before the check sees it.
+    reason = "bad_field" if kind == "mask_size" else "bad_row"
+    assert dict(service.rejected) == {reason: 1}
+    named = (
+        f"transitions[{row}]: {SPOILS[kind]}" if kind == "mask_size" else f"field {SPOILS[kind]}: row {row}"
+    )
+    assert named in caplog.text, caplog.text
+    assert len(service.core.store) == 0 and len(service.core.journal) == 0 and service.acked == 0
+    assert (len(outbox), outbox.acked) == (1, 0)  # the actor's counters: sent and not acknowledged
+    (resend,) = outbox.due(now=1.0)  # the actor's own batch under that seq goes through
+    actor.publish(topics.transitions(RUN), encode(resend))
+    _wait(lambda: outbox.acked == 1)
+    assert (len(outbox), outbox.acked, len(service.core.store)) == (0, 1, 8)
+    service.close()
+    actor.close()
