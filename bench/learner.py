@@ -1,9 +1,16 @@
-"""Policy model speed: training samples/s (forward + backward + AdamW) and ms per action, per preset."""
+"""Policy model speed: training samples/s (forward + backward + AdamW) and ms per action, per preset.
+
+`--device cpu` (the default) gives the CPU figures; `--device cuda` gives the `_gpu` figures of the
+small and paper presets instead: the learner's step as `LearnerCore.step` runs it there (bfloat16
+autocast, the paper's fused AdamW, gradient clipping, cursor dropout), batch 64, and ms per action at
+batch 1 and 32. `--compile` compiles the training forward with torch.compile (docs/gpu.md).
+"""
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,6 +25,11 @@ from common.policy.losses import compute_loss
 from common.policy.network import HEADS, Choices, InstructioNet, active_heads, head_sizes
 from common.policy.obs import ObsTensors
 from common.rollout.policy import PolicyInput
+from common.train.config import train_preset
+from common.train.learner import LearnerError, adamw, autocast, compile_model, resolve_device
+
+GPU_PRESETS = ("small", "paper")
+"""The policy presets `--device cuda` measures."""
 
 
 def synthetic_batch(
@@ -87,18 +99,70 @@ def train_samples_per_s(
     return median_rate(step, rows, repeats)
 
 
-def act_ms(config: PolicyConfig, rows: int, repeats: int) -> float:
+def _synchronize(device: torch.device) -> None:
+    """Wait for the device's queued work (CUDA runs asynchronously; the CPU has nothing to wait for)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def device_train_samples_per_s(
+    config: PolicyConfig,
+    rows: int,
+    repeats: int,
+    device: torch.device,
+    *,
+    warm_ups: int = 3,
+    compile: bool = False,
+) -> tuple[float, float]:
+    """Median training samples/s of the learner's step on `device`, and its peak memory in GiB.
+
+    The step is `LearnerCore.step`'s without the collate: the `rc2` preset's optimiser (AdamW, fused
+    on CUDA), gradient clipping and cursor dropout, under the learner's autocast (bfloat16 on CUDA).
+    Peak memory is CUDA's `max_memory_allocated` over the timed steps (0 on the CPU).
+    """
+    torch.manual_seed(0)
+    model = InstructioNet(config).to(device).train()
+    if compile:
+        compile_model(model)
+    train = train_preset("rc2")
+    optimizer = adamw(model, train, device)
+    batch = synthetic_batch(config, rows, torch.Generator().manual_seed(0)).to(device)
+
+    def step(_: int) -> None:
+        with autocast(device):
+            loss = compute_loss(model, batch, train.cursor_dropout).total
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), train.grad_clip)
+        optimizer.step()
+        _synchronize(device)
+
+    for _ in range(warm_ups):  # kernels chosen, memory pooled (and the graphs compiled, with --compile)
+        step(0)
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+    rate = median_rate(step, rows, repeats)
+    peak = torch.cuda.max_memory_allocated(device) / 2**30 if device.type == "cuda" else 0.0
+    return rate, peak
+
+
+def act_ms(
+    config: PolicyConfig, rows: int, repeats: int, device: torch.device | None = None, warm_ups: int = 1
+) -> float:
     """Median ms per action of LearnedPolicy.act (argmax) on observation dicts, for assemble actions.
 
-    The mode head is biased to ASSEMBLE, the most expensive action: both dense decoders run.
+    The mode head is biased to ASSEMBLE, the most expensive action: both dense decoders run. On
+    `device` (default the CPU) as an actor or the evaluator runs there: float32, observations from
+    host memory, actions back to it.
     """
+    device = device or torch.device("cpu")
     torch.manual_seed(0)
     model = InstructioNet(config)
     output = list(model.heads["mode"].children())[-1]
     assert isinstance(output, torch.nn.Linear)
     with torch.no_grad():
         output.bias[Mode.ASSEMBLE] = 1e3
-    policy = LearnedPolicy(model, sample=False)
+    policy = LearnedPolicy(model.to(device), device, sample=False)
     images = np.random.default_rng(0).integers(0, 256, (2, rows, config.image_size, config.image_size, 3))
     observations: list[dict[str, Any]] = [
         {
@@ -110,12 +174,48 @@ def act_ms(config: PolicyConfig, rows: int, repeats: int) -> float:
     ]
     batch = [PolicyInput(observation) for observation in observations]
     rng = np.random.default_rng(0)
-    policy.act(batch, rng)  # warm-up
+    for _ in range(warm_ups):
+        policy.act(batch, rng)
     seconds = time_repeats(lambda _: policy.act(batch, rng), repeats)
     return 1000 * float(np.median(seconds)) / rows
 
 
-def _threads_argument(parser: argparse.ArgumentParser) -> None:
+Record = Callable[[str, float, str, str], None]
+"""record(key, value, unit, note): one figure of the final line, printed as it is measured."""
+
+
+def device_figures(
+    device: torch.device,
+    record: Record,
+    *,
+    quick: bool = False,
+    presets: Sequence[str] = GPU_PRESETS,
+    rows: int = 64,
+    compile: bool = False,
+) -> None:
+    """Record the `_gpu` figures of each preset measured on `device`.
+
+    Training samples/s at batch `rows` and its peak memory; ms per action at batch 1 (`_act_ms_gpu`
+    and `_act_ms_gpu_b1`) and at batch 32 (`_act_ms_gpu_b32`). Meant for CUDA; the tests run it on
+    the CPU with the tiny preset, which takes the same branches but for the synchronisation and the
+    memory figure.
+    """
+    for name in presets:
+        config = preset(name)
+        rate, peak = device_train_samples_per_s(
+            config, rows, 5 if quick else 20, device, warm_ups=2 if quick else 5, compile=compile
+        )
+        note = f"batch {rows}, bf16 autocast, fused AdamW" + (", torch.compile" if compile else "")
+        record(f"{name}_train_samples_per_s_gpu", rate, "samples/s", note)
+        record(f"{name}_train_peak_gib_gpu", peak, "GiB", f"max_memory_allocated, batch {rows}")
+        one = act_ms(config, 1, 10 if quick else 50, device, warm_ups=3)
+        record(f"{name}_act_ms_gpu", one, "ms", "per action, batch 1")
+        record(f"{name}_act_ms_gpu_b1", one, "ms", "per action, batch 1 (the same figure)")
+        many = act_ms(config, 32, 3 if quick else 10, device, warm_ups=2)
+        record(f"{name}_act_ms_gpu_b32", many, "ms", "per action, batch 32")
+
+
+def _arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threads",
         type=int,
@@ -123,11 +223,34 @@ def _threads_argument(parser: argparse.ArgumentParser) -> None:
         help="torch intra-op threads (default 1: the figures are per core; on a busy machine a second "
         "thread waiting for a descheduled one makes inference up to 100x slower)",
     )
+    parser.add_argument(
+        "--device",
+        choices=("cpu", "cuda"),
+        default="cpu",
+        help="cpu (default): the CPU figures; cuda: the _gpu figures of the small and paper presets",
+    )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="compile the training forward with torch.compile (off by default; not measured on a GPU here)",
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the benchmark and print its figures."""
-    args = parse_args(__doc__ or "", argv, _threads_argument)
+    args = parse_args(__doc__ or "", argv, _arguments)
+    try:
+        device = resolve_device(args.device)
+    except LearnerError:
+        print(
+            f"error: --device {args.device}: no CUDA device is available here (torch {torch.__version__}); "
+            "use --device cpu",
+            file=sys.stderr,
+        )
+        raise SystemExit(2) from None
+    if args.compile and device.type != "cuda":
+        print("error: --compile measures the GPU figures; use it with --device cuda", file=sys.stderr)
+        raise SystemExit(2)
     pinned = pin_cores(args.cores)
     torch.set_num_threads(args.threads)
     print(f"learner: {pinned}, torch {torch.__version__}, {torch.get_num_threads()} threads")
@@ -139,6 +262,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         figures[key], units[key] = round(value, 2), unit
         print(f"  {key}: {value:.2f} {unit} ({note})", flush=True)
 
+    if device.type == "cuda":
+        print(f"learner: {torch.cuda.get_device_name(device)}; synthetic 128x128 batches of uniform modes")
+        device_figures(device, record, quick=quick, compile=args.compile)
+        record("torch_compile", float(args.compile), "flag", "1: the training forward was compiled")
+        report("learner", figures, units)
+        return
     print("learner: synthetic 128x128 batches of uniform modes; medians of repeated steps")
     click_rows, release_rows = decoder_rows(
         synthetic_batch(preset("tiny"), 64, torch.Generator().manual_seed(0))

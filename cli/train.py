@@ -37,6 +37,11 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     train.add_argument("--frames", type=at_least(1), default=None, help="stop at this many env steps")
     train.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    train.add_argument(
+        "--compile",
+        action="store_true",
+        help="compile the training forward with torch.compile (off by default; not measured on a GPU yet)",
+    )
     train.add_argument("--seed", type=at_least(0), default=None, help="override the preset's seed")
     train.add_argument("--envs", type=at_least(1), default=None, help="override the number of env copies")
     train.add_argument(
@@ -95,7 +100,7 @@ def _train(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     overrides = {k: v for k, v in (("seed", args.seed), ("envs", args.envs)) if v is not None}
     config = train_preset(args.preset, **overrides)
-    trainer = Trainer(config, args.out, device=args.device, preset=args.preset)
+    trainer = Trainer(config, args.out, device=args.device, preset=args.preset, compile=args.compile)
     try:
         trainer.run(frames=args.frames, minutes=args.minutes, progress=not args.no_progress)
     finally:

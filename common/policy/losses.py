@@ -111,12 +111,15 @@ def policy_loss(
     rows = len(batch)
     per_row: dict[str, torch.Tensor] = {}
     hits: dict[str, torch.Tensor] = {}
+    # Every loss in float32: under bfloat16 autocast the heads' logits may come in as bfloat16 (the
+    # pixel logits are float32 already, InstructioNet._pixel_logits); .float() is free on float32.
     for name in ("mode", *PARAMETERS):
         label = getattr(batch.expert, name)
-        per_row[name] = F.cross_entropy(logits.discrete[name], label, reduction="none")
-        hits[name] = logits.discrete[name].argmax(dim=1) == label
+        discrete = logits.discrete[name].float()
+        per_row[name] = F.cross_entropy(discrete, label, reduction="none")
+        hits[name] = discrete.argmax(dim=1) == label
     for name, mask in (("click", batch.click_mask), ("release", batch.release_mask)):
-        head_logits = getattr(logits, name)
+        head_logits = getattr(logits, name).float()
         gate = active[:, HEADS.index(name)]
         # Inactive rows may carry empty masks (summed: -log 0 = inf); give them a harmless target.
         safe = torch.where(gate[:, None, None], mask, torch.ones_like(mask))
@@ -126,7 +129,7 @@ def policy_loss(
             else CURSOR_LOSSES[cursor](head_logits, safe)
         )
         hits[name] = _pixel_hit(head_logits, mask)
-    total = logits.click.new_zeros(())
+    total = logits.click.new_zeros((), dtype=torch.float32)
     losses: dict[str, torch.Tensor] = {}
     accuracy: dict[str, float] = {}
     counts: dict[str, int] = {}

@@ -262,8 +262,14 @@ class InstructioNet(nn.Module):
         return feature + gate[:, None] * self.choice_embed[name](value)
 
     def _pixel_logits(self, query: torch.Tensor, dense: torch.Tensor) -> torch.Tensor:
-        """(B, C) query . (B, C, H, W) features / sqrt(C) -> (B, H, W)."""
-        return torch.einsum("bc,bchw->bhw", query, dense) / math.sqrt(dense.shape[1])
+        """(B, C) query . (B, C, H, W) features / sqrt(C) -> (B, H, W), float32 under any autocast.
+
+        The cursor losses normalise over all H x W pixels (the summed probability is a logsumexp over
+        16,384 of them at 128x128); bfloat16's 8 bits of mantissa there would blur the logits by about
+        0.4% of their size and round the sums, so the product runs in float32 outside autocast.
+        """
+        with torch.autocast(device_type=dense.device.type, enabled=False):
+            return torch.einsum("bc,bchw->bhw", query.float(), dense.float()) / math.sqrt(dense.shape[1])
 
     def _click_feature(self, dense: torch.Tensor, click: torch.Tensor) -> torch.Tensor:
         """The (B, C) dense feature at each row's clicked (row, col) pixel."""
@@ -287,8 +293,9 @@ class InstructioNet(nn.Module):
             discrete[name] = self.heads[name](feature)
             feature = self._condition(feature, name, getattr(teacher, name), gates[:, index].float())
         size = self.config.image_size
-        click = feature.new_zeros(feature.shape[0], size, size)
-        release = feature.new_zeros(feature.shape[0], size, size)
+        # Pixel logits are float32 whatever autocast makes of the features (see _pixel_logits).
+        click = feature.new_zeros(feature.shape[0], size, size, dtype=torch.float32)
+        release = feature.new_zeros(feature.shape[0], size, size, dtype=torch.float32)
         rows = gates[:, HEADS.index("click")].nonzero().squeeze(1)
         if rows.numel():
             dense = self.click_decoder([tap[rows] for tap in taps])

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import uuid
 from collections.abc import Sequence
-from contextlib import nullcontext
+from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -53,10 +53,19 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def adamw(model: InstructioNet, config: TrainConfig) -> torch.optim.AdamW:
-    """The paper's AdamW; weight decay on matrices only.
+def fused_adamw(device: torch.device) -> bool:
+    """Whether AdamW runs fused (one kernel for all parameters) on `device`: on CUDA only.
+
+    On the CPU the unfused step is kept: the runs measured there, and their checkpoints, used it.
+    """
+    return device.type == "cuda"
+
+
+def adamw(model: InstructioNet, config: TrainConfig, device: torch.device | None = None) -> torch.optim.AdamW:
+    """The paper's AdamW; weight decay on matrices only; fused where `device` is CUDA (`fused_adamw`).
 
     Biases, norms, one-row embeddings and positions are not decayed: decaying those only fights the data.
+    `device` is where the model's parameters are (None: the CPU).
     """
     decay: list[torch.nn.Parameter] = []
     other: list[torch.nn.Parameter] = []
@@ -66,7 +75,44 @@ def adamw(model: InstructioNet, config: TrainConfig) -> torch.optim.AdamW:
         [{"params": decay, "weight_decay": config.weight_decay}, {"params": other, "weight_decay": 0.0}],
         lr=config.lr,
         betas=config.betas,
+        fused=True if device is not None and fused_adamw(device) else None,
     )
+
+
+def autocast(device: torch.device) -> AbstractContextManager[object]:
+    """The training step's autocast on `device`: bfloat16 on CUDA, none elsewhere.
+
+    The network keeps its pixel logits, and the losses over them, in float32 under it.
+    """
+    if device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return nullcontext()
+
+
+def compile_model(model: InstructioNet) -> InstructioNet:
+    """Compile `model`'s forward in place with `torch.compile` (`nn.Module.compile`); returns it.
+
+    In place, so its state_dict, its weights on the wire and its checkpoints keep their names (a
+    `torch.compile(model)` wrapper would prefix every key with `_orig_mod.`). Compilation itself runs
+    at the first forward. The decoders' row counts change from batch to batch (they run on the rows
+    that read them), so shapes are marked dynamic after the first recompile.
+    """
+    model.compile()
+    return model
+
+
+def _fit_optimizer_state(saved: dict[str, Any], optimizer: torch.optim.Optimizer) -> dict[str, Any]:
+    """A saved optimizer state with this optimizer's device flags (`fused`, `foreach`) in its groups.
+
+    `load_state_dict` takes every hyperparameter from the saved groups, these too: a CPU checkpoint
+    resumed on CUDA would lose the fused step, and a CUDA one resumed elsewhere would ask for it. The
+    flags also decide where each `step` counter is put, so they are set before loading.
+    """
+    groups = [
+        {**group, **{flag: current.get(flag) for flag in ("fused", "foreach") if flag in current}}
+        for group, current in zip(saved["param_groups"], optimizer.param_groups, strict=False)
+    ]
+    return {**saved, "param_groups": groups}
 
 
 class LearnerCore:
@@ -82,10 +128,12 @@ class LearnerCore:
             kind and config there is resumed.
         kind: "learner" (the service) or "train" (the one-process Trainer): a folder holds one kind.
         preset: the preset's name, recorded in the checkpoint (None: a config of no preset).
-        device: "auto", "cpu" or "cuda" (bfloat16 autocast on CUDA).
+        device: "auto", "cpu" or "cuda" (bfloat16 autocast and fused AdamW on CUDA).
         publish_every: train steps between publications when the caller goes by `should_publish` (K).
         checkpoint_every: train steps between checkpoints when it goes by `should_checkpoint` (N).
         name: this learner's name; its run id is `name-<8 hex digits>`, new per process start.
+        compile: compile the model's forward with `torch.compile` (`compile_model`); off by default,
+            and not measured on a GPU yet (docs/gpu.md).
 
     Raises:
         LearnerError, CheckpointError: bad settings, or a folder holding another kind's, another
@@ -103,6 +151,7 @@ class LearnerCore:
         publish_every: int = 50,
         checkpoint_every: int = 200,
         name: str = "learner",
+        compile: bool = False,
     ) -> None:
         for flag, value in (("publish_every", publish_every), ("checkpoint_every", checkpoint_every)):
             if value < 1:
@@ -120,7 +169,11 @@ class LearnerCore:
         torch.manual_seed(config.seed)
         self.policy_config = policy_config_for(config)
         self.model = InstructioNet(self.policy_config).to(self.device)
-        self.optimizer = adamw(self.model, config)
+        self.compiled = compile
+        """Whether the model's forward is compiled (`compile_model`)."""
+        if compile:
+            compile_model(self.model)
+        self.optimizer = adamw(self.model, config, self.device)
         self.train_steps = 0
         self.samples = 0
         self.skipped_rows = 0
@@ -180,10 +233,7 @@ class LearnerCore:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         self.model.train()
-        autocast = (
-            torch.autocast("cuda", dtype=torch.bfloat16) if self.device.type == "cuda" else nullcontext()
-        )
-        with autocast:
+        with autocast(self.device):
             out = compute_loss(self.model, policy_batch, self.config.cursor_dropout)
         self.optimizer.zero_grad(set_to_none=True)
         out.total.backward()
@@ -282,7 +332,7 @@ class LearnerCore:
                 f"{self.preset!r} as asked); use another --dir or --out to start afresh"
             )
         self.model.load_state_dict(body.model)
-        self.optimizer.load_state_dict(body.optimizer)
+        self.optimizer.load_state_dict(_fit_optimizer_state(body.optimizer, self.optimizer))
         self.train_steps = int(body.counters["train_steps"])
         self.samples = int(body.counters["samples"])
         self.policy_version = int(body.counters["policy_version"])

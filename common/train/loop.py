@@ -45,6 +45,8 @@ class Trainer:
         device: "cpu" or "cuda".
         renderer: builds one renderer per env (default: the EGL renderer); tests pass a fake.
         preset: the preset's name, recorded in the checkpoint (None: a config of no preset).
+        compile: compile the training forward with `torch.compile` (`LearnerCore`'s flag; off by
+            default, not measured on a GPU yet: docs/gpu.md).
     """
 
     def __init__(
@@ -54,11 +56,14 @@ class Trainer:
         device: str = "cpu",
         renderer: Callable[[], SceneRenderer] | None = None,
         preset: str | None = None,
+        compile: bool = False,
     ) -> None:
         self.config = config
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.core = LearnerCore(config, self.out, kind="train", preset=preset, device=device, name="train")
+        self.core = LearnerCore(
+            config, self.out, kind="train", preset=preset, device=device, name="train", compile=compile
+        )
         self.model = self.core.model
         self.policy_config = self.core.policy_config
         self.envs = [

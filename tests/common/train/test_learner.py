@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -12,11 +13,21 @@ import pytest
 import torch
 
 from common.errors import WireError
-from common.policy.network import HEADS
+from common.policy.config import preset
+from common.policy.network import HEADS, InstructioNet
 from common.policy.weights import to_model
+from common.train import learner
 from common.train.checkpoint import CheckpointError
 from common.train.config import train_preset
-from common.train.learner import PUBLISHED, LearnerCore, LearnerError, resolve_device
+from common.train.learner import (
+    PUBLISHED,
+    LearnerCore,
+    LearnerError,
+    adamw,
+    autocast,
+    fused_adamw,
+    resolve_device,
+)
 from common.wire.messages import SampleBatch
 
 Sampler = Callable[..., SampleBatch]
@@ -140,3 +151,60 @@ def test_bad_settings_are_named() -> None:
             resolve_device("cuda")
     with pytest.raises(LearnerError, match="publish_every must be >= 1"):
         make("rc2-cpu", "unused", publish_every=0)
+
+
+# -- the CUDA branches, chosen with CPU tensors (no GPU in CI) -------------------------------------
+
+
+def test_adamw_is_fused_on_cuda_only() -> None:
+    assert fused_adamw(torch.device("cuda")) and fused_adamw(torch.device("cuda", 0))
+    assert not fused_adamw(torch.device("cpu"))
+    model = InstructioNet(preset("tiny"))
+    config = train_preset("rc2-cpu")
+    # torch has fused AdamW kernels for the CPU too, so the CUDA branch's optimiser builds on CPU tensors.
+    assert all(group["fused"] is True for group in adamw(model, config, torch.device("cuda")).param_groups)
+    for plain in (adamw(model, config, torch.device("cpu")), adamw(model, config)):
+        assert all(not group["fused"] for group in plain.param_groups)
+        assert [group["weight_decay"] for group in plain.param_groups] == [config.weight_decay, 0.0]
+
+
+def test_autocast_is_bfloat16_on_cuda_and_off_elsewhere() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # without CUDA torch warns that it disables the context
+        on_cuda = autocast(torch.device("cuda"))
+    assert isinstance(on_cuda, torch.autocast)
+    assert (on_cuda.device, on_cuda.fast_dtype) == ("cuda", torch.bfloat16)
+    assert not isinstance(autocast(torch.device("cpu")), torch.autocast)
+
+
+def test_the_core_takes_its_optimizer_flags_from_its_device(
+    tmp_path: Path, sample: Sampler, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert all(not group["fused"] for group in make("rc2-cpu", tmp_path / "cpu").optimizer.param_groups)
+    with monkeypatch.context() as patched:
+        patched.setattr(learner, "fused_adamw", lambda device: True)  # the CUDA branch, on CPU tensors
+        fused = make("rc2-cpu", tmp_path / "run", checkpoint_every=1)
+        assert all(group["fused"] is True for group in fused.optimizer.param_groups)
+        fused.step(sample(4))
+        fused.save()
+    # A checkpoint of the fused (CUDA) optimiser resumes unfused where there is no CUDA, and back.
+    plain = make("rc2-cpu", tmp_path / "run")
+    assert plain.resumed and all(not group["fused"] for group in plain.optimizer.param_groups)
+    plain.step(sample(4, start=4))
+    plain.save()
+    with monkeypatch.context() as patched:
+        patched.setattr(learner, "fused_adamw", lambda device: True)
+        again = make("rc2-cpu", tmp_path / "run")
+        assert again.resumed and all(group["fused"] is True for group in again.optimizer.param_groups)
+        again.step(sample(4, start=8))
+    assert again.train_steps == 3
+
+
+@pytest.mark.filterwarnings("ignore:`torch.jit.script_method` is deprecated:DeprecationWarning")
+def test_compile_is_wired_without_compiling(tmp_path: Path) -> None:
+    core = make("rc2-cpu", tmp_path / "compiled", compile=True)
+    # nn.Module.compile wraps the forward in place; torch compiles at the first call, never made here.
+    assert core.compiled and core.model._compiled_call_impl is not None
+    plain = make("rc2-cpu", tmp_path / "plain")
+    assert not plain.compiled and plain.model._compiled_call_impl is None
+    assert list(core.model.state_dict()) == list(plain.model.state_dict())  # no `_orig_mod.` prefix
