@@ -17,6 +17,7 @@ COMMAND_GROUPS: tuple[str, ...] = (
     "cli.policy",
     "cli.train",
     "cli.router",
+    "cli.keys",
     "cli.replay",
     "cli.learner",
     "cli.actor",

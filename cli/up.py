@@ -84,6 +84,12 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--device", default=_D.device, choices=DEVICES, help="the learner's device")
     p.add_argument("--seed", type=at_least(0), default=_D.seed, help="actor i acts with seed SEED+i")
+    p.add_argument(
+        "--no-learner",
+        dest="learn",
+        action="store_false",
+        help="no learner and no evaluator: the router, the replay and the actors only (the expert acts)",
+    )
     p.set_defaults(func=_up)
 
 

@@ -19,7 +19,10 @@ import argparse
 from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from common.wire.signing import Credentials
 
 DEFAULT_PRESET = "rc2-cpu"
 """The training preset (common/train/config.py) a service reads unless --preset says otherwise."""
@@ -47,6 +50,12 @@ CONNECT_ENV = "INET_CONNECT"
 
 BUS_CONFIG_ENV = "INET_BUS_CONFIG"
 """Environment variable with a zenoh client config file (TLS, mutual TLS) when --bus-config is not given."""
+
+SIGNING_KEY_ENV = "INET_SIGNING_KEY"
+"""Environment variable with the service's signing key file when --signing-key is not given."""
+
+TRUSTED_KEYS_ENV = "INET_TRUSTED_KEYS"
+"""Environment variable with the trusted public keys file when --trusted-keys is not given."""
 
 
 def key_chunk(flag: str, kind: str, value: str) -> str:
@@ -84,6 +93,24 @@ def bus_config_file(args: argparse.Namespace) -> Path | None:
     return found
 
 
+def key_file(args: argparse.Namespace, name: str, env: str, what: str) -> Path | None:
+    """--NAME, else $ENV, else None; the file is read once here (InstructioNetError naming what is wrong)."""
+    import os
+
+    from common.errors import InstructioNetError
+    from common.wire.signing import KeyFileError, Keyring, Signer
+
+    given = getattr(args, name)
+    found = given or (Path(os.environ[env]) if os.environ.get(env) else None)
+    if found is not None:
+        flag_name = "--" + name.replace("_", "-")
+        try:
+            (Signer.load if what == "signing" else Keyring.load)(found)
+        except KeyFileError as exc:
+            raise InstructioNetError(f"{flag_name}: {exc}") from None
+    return found
+
+
 def connect_endpoints(args: argparse.Namespace) -> list[str]:
     """The endpoints to connect to: --connect, else $INET_CONNECT; InstructioNetError when neither is set."""
     import os
@@ -109,17 +136,32 @@ def flag_of(config: Any, name: str) -> str:
 
 @dataclass(frozen=True, kw_only=True)
 class BusConfig:
-    """Where a service's bus goes: the router's endpoints, the run, and a zenoh client config file.
+    """Where a service's bus goes, and who it is on it.
 
     Attributes:
         connect: router endpoints (`--connect`, repeatable; else $INET_CONNECT).
         run: the training run's name: the bus key prefix.
         config_file: a zenoh client config file: TLS, mutual TLS (`--bus-config`; else $INET_BUS_CONFIG).
+        signing_key: the key that signs what the service publishes (`--signing-key`; else
+            $INET_SIGNING_KEY; docs/wire.md, Signatures).
+        trusted_keys: the public keys whose messages it accepts (`--trusted-keys`; else
+            $INET_TRUSTED_KEYS); None: the unauthenticated bus.
     """
 
     connect: tuple[str, ...]
     run: str = "default"
     config_file: Path | None = field(default=None, metadata=flag("--bus-config"))
+    signing_key: Path | None = None
+    trusted_keys: Path | None = None
+
+    def credentials(self) -> Credentials:
+        """The signing key and trusted keys, read from their files."""
+        from common.wire.signing import Credentials, Keyring, Signer
+
+        return Credentials(
+            Signer.load(self.signing_key) if self.signing_key else None,
+            Keyring.load(self.trusted_keys) if self.trusted_keys else None,
+        )
 
     @staticmethod
     def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -141,13 +183,34 @@ class BusConfig:
         parser.add_argument(
             "--run", default=BusConfig.run, help="the training run's name: the bus key prefix"
         )
+        parser.add_argument(
+            "--signing-key",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help=f"key that signs what this service publishes (default ${SIGNING_KEY_ENV}; docs/wire.md)",
+        )
+        parser.add_argument(
+            "--trusted-keys",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help=f"public keys whose messages are accepted (default ${TRUSTED_KEYS_ENV}; none: "
+            "the bus is unauthenticated)",
+        )
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> BusConfig:
         """The bus options, with their environment fallbacks; InstructioNetError naming a bad one."""
         connect = tuple(connect_endpoints(args))
         config_file = bus_config_file(args)
-        return cls(connect=connect, run=run_name(args), config_file=config_file)
+        return cls(
+            connect=connect,
+            run=run_name(args),
+            config_file=config_file,
+            signing_key=key_file(args, "signing_key", SIGNING_KEY_ENV, "signing"),
+            trusted_keys=key_file(args, "trusted_keys", TRUSTED_KEYS_ENV, "trusted"),
+        )
 
 
 @dataclass(frozen=True, kw_only=True)

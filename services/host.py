@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import threading
 import time
 from collections import Counter
@@ -32,6 +33,7 @@ if TYPE_CHECKING:
     from common.errors import WireError
     from common.wire.messages import Heartbeat
     from common.wire.metered import MeteredBus
+    from common.wire.signing import Credentials
     from services.config import BusConfig, ServiceConfig
 
 
@@ -113,6 +115,23 @@ class Rejections(Mapping[str, int]):
         return f"Rejections({dict(self._counts)})"
 
 
+def security_notes(bus: BusConfig, credentials: Credentials) -> list[str]:
+    """What a service says at start about its bus's authentication (nothing when all is in place)."""
+    from common.wire.signing import Signer
+
+    notes = []
+    if not credentials.authenticated:
+        notes.append(
+            "the bus is unauthenticated (no --trusted-keys): any client that reaches the router may "
+            "publish weights and transitions (deploy/README.md, threat model)"
+        )
+    if credentials.signer is None and credentials.authenticated:
+        notes.append("no --signing-key: what this service publishes goes unsigned")
+    if bus.signing_key is not None and Signer.exposed(bus.signing_key):
+        notes.append(f"the signing key {bus.signing_key} is readable by others: chmod 600 it")
+    return notes
+
+
 class _Closes(Protocol):
     def close(self) -> None: ...
 
@@ -144,6 +163,10 @@ class Host:
         self.endpoints = bus.connect
         self.run = bus.run
         serve(registry, service.metrics_port, service.metrics_addr)
+        self.credentials = bus.credentials()
+        """What the service signs with and whom it trusts (docs/wire.md, Signatures)."""
+        for line in security_notes(bus, self.credentials):
+            print(f"warning: {line}", file=sys.stderr, flush=True)
         self.bus: MeteredBus = MeteredBus(
             ZenohBus(connect=list(bus.connect), config_file=bus.config_file), registry
         )
@@ -169,14 +192,13 @@ class Host:
         The Heartbeat goes to `inet/<run>/status/<role>/<name>`, best effort (telemetry may drop).
         """
         from common.wire import topics
-        from common.wire.codec import encode
 
         while not self.stop.wait(self.config.status_every):
             print(status(), flush=True)
             if beat is not None:
                 heartbeat = beat()
                 key = topics.status(self.run, heartbeat.role, heartbeat.name)
-                self.bus.publish(key, encode(heartbeat), reliable=False)
+                self.bus.publish(key, self.credentials.seal(heartbeat), reliable=False)
 
     def reporter(
         self, status: Callable[[], str], name: str, beat: Callable[[], Heartbeat] | None = None

@@ -16,6 +16,21 @@ WEIGHTS_MAX_BYTES = 1 << 30
 """The size limit of an encoded Weights message, sent or received: the paper model is about 253 MB."""
 
 
+MAX_VERSION_AHEAD = 1000
+"""How far a weights version may lead the one a receiver holds. A learner publishes the next version
+each time (a restarted one too), so a bigger jump is a forgery (the unauthenticated bus); refusing it
+keeps an actor or the evaluator from following a version 1e9 and ignoring every real one after."""
+
+
+def check_version(held: int | None, offered: int) -> None:
+    """Raise WireError ("version_ahead") for weights more than MAX_VERSION_AHEAD above `held` (None: any)."""
+    if held is not None and offered > held + MAX_VERSION_AHEAD:
+        raise WireError(
+            "version_ahead",
+            f"policy version {offered} is more than {MAX_VERSION_AHEAD} ahead of the held {held}",
+        )
+
+
 def to_weights(model: InstructioNet, learner_run_id: str, policy_version: int) -> Weights:
     """The model's parameters and buffers as CPU arrays; bfloat16 travels as float32 (numpy has none)."""
     tensors = {}

@@ -40,8 +40,14 @@ REASONS = (
     "wrong_type",
     "bad_field",
     "bad_array",
+    "unsigned",
+    "bad_signature",
+    "wrong_signer",
+    "version_ahead",
 )
-"""Every WireError.reason: a bounded label set for `..._rejected_total{reason}`."""
+"""Every WireError.reason: a bounded label set for `..._rejected_total{reason}` (`unsigned`,
+`bad_signature` and `wrong_signer` are `common.wire.signing`'s, `version_ahead`
+`common.policy.weights.check_version`'s)."""
 
 _BY_TAG: dict[str, type] = {cls.__name__: cls for cls in MESSAGES}
 _ENVELOPE = ("type", "version", "body")
@@ -148,6 +154,27 @@ def decode(data: bytes, expected_type: type | None = None, max_bytes: int = DEFA
     if expected_type is not None and cls is not expected_type:
         raise WireError("wrong_type", f"expected {expected_type.__name__}, got {tag}")
     return _converter(cls)(envelope["body"], tag)
+
+
+_TYPE_FIRST = b"\x83\xa4type"
+"""How `encode`'s bytes begin: a 3-entry map whose first key is "type"."""
+
+
+def message_type(data: bytes) -> str | None:
+    """The type tag `encode` wrote at the start of `data`, read without parsing the rest.
+
+    None if it is not there: such data may still decode, with its keys in another order.
+    """
+    if not data.startswith(_TYPE_FIRST) or len(data) < len(_TYPE_FIRST) + 1:
+        return None
+    header = data[len(_TYPE_FIRST)]
+    if header & 0xE0 != 0xA0:  # a fixstr: every tag is shorter than 32 bytes
+        return None
+    start = len(_TYPE_FIRST) + 1
+    try:
+        return data[start : start + (header & 0x1F)].decode("ascii")
+    except UnicodeDecodeError:
+        return None
 
 
 EXCERPT = 40

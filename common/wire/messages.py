@@ -276,6 +276,28 @@ class Heartbeat:
     figures: dict[str, float] = field(default_factory=dict)
 
 
+SIGNATURE_BYTES = 64
+"""Length of an Ed25519 signature."""
+
+
+@dataclass(frozen=True, eq=False)
+class Signed:
+    """Another message's wire bytes with its sender's signature (common/wire/signing.py).
+
+    Attributes:
+        signer: the name of the key that signed (its role: its leading letters, e.g. "actor0": actor).
+        signature: Ed25519 over a context string and the blake2b-256 digest of `body`.
+        body: the inner message, as `encode` made it.
+    """
+
+    signer: str
+    signature: bytes
+    body: bytes
+
+    def __post_init__(self) -> None:
+        _check(len(self.signature) == SIGNATURE_BYTES, f"a signature is {SIGNATURE_BYTES} bytes")
+
+
 MESSAGES: tuple[type, ...] = (
     InstructionImage,
     Transition,
@@ -287,5 +309,6 @@ MESSAGES: tuple[type, ...] = (
     SampleBatch,
     EvalReport,
     Heartbeat,
+    Signed,
 )
 """Every type that can travel as a top-level message; its class name is its wire type tag."""

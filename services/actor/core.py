@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import torch
 
 from common.policy.act import LearnedPolicy
-from common.policy.weights import load_into, policy_config, to_model
+from common.policy.weights import check_version, load_into, policy_config, to_model
 from common.rollout.episode import Step
 from common.rollout.policy import ExpertPolicy, Mixture
 from common.rollout.pool import EnvPool
@@ -91,16 +91,22 @@ class ActorCore:
                 self._buffer = []
         return Tick(steps, batches)
 
+    def check_offer(self, version: int) -> None:
+        """Raise WireError ("version_ahead") for a weights version too far above the one acting."""
+        check_version(None if self.learned is None else self.learned.version, version)
+
     def load_weights(self, weights: Weights) -> bool:
         """Swap in weights of a higher version (True), ignore older or equal ones (False).
 
         Weights of another policy config (a learner restarted with another preset) build a new model.
 
         Raises:
-            WireError: ("bad_field") weights that do not fit their own config.
+            WireError: ("bad_field") weights that do not fit their own config; ("version_ahead") a
+                version far above the one acting (`check_version`).
         """
         if self.learned is not None and weights.policy_version <= self.learned.version:
             return False
+        self.check_offer(weights.policy_version)
         if self.learned is None or policy_config(weights) != self.learned.model.config:
             self.learned = LearnedPolicy(to_model(weights, self.device), self.device, sample=True)
             self.mixture.other = self.learned

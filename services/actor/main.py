@@ -46,7 +46,9 @@ def run(config: ActorConfig) -> None:
         )
         metrics = ActorMetrics()
         with Host(config.bus, config.service, metrics.registry) as host:
-            service = host.closing(ActorService(host.bus, run_name, core, metrics=metrics))
+            service = host.closing(
+                ActorService(host.bus, run_name, core, metrics=metrics, credentials=host.credentials)
+            )
             print(
                 f"actor {actor_run_id}: run {run_name!r}, {train.dataset}, {envs} envs, "
                 f"alpha {alpha} per {unit}, "

@@ -12,8 +12,8 @@ from common.policy.weights import WEIGHTS_MAX_BYTES
 from common.rollout.episode import Step
 from common.wire import topics
 from common.wire.bus import Bus, Handle
-from common.wire.codec import decode, encode
 from common.wire.messages import Ack, Weights
+from common.wire.signing import UNAUTHENTICATED, Credentials
 from services.actor.core import ActorCore
 from services.actor.metrics import ActorMetrics
 from services.host import Rejections
@@ -39,6 +39,8 @@ class ActorService:
         weights_timeout: seconds the first weights query waits.
         wait: seconds to sleep when blocked, before looking for acks again.
         max_bytes: the decode limit for weights (larger ones are refused as `too_large`).
+        credentials: signs the batches; with trusted keys, acks must be the replay's and weights the
+            learner's (others are refused as `unsigned`, `bad_signature` or `wrong_signer`).
     """
 
     def __init__(
@@ -51,6 +53,7 @@ class ActorService:
         weights_timeout: float = 5.0,
         wait: float = 0.05,
         max_bytes: int = WEIGHTS_MAX_BYTES,
+        credentials: Credentials = UNAUTHENTICATED,
     ) -> None:
         self.bus = bus
         self.run = run
@@ -58,6 +61,7 @@ class ActorService:
         self.metrics = metrics or ActorMetrics()
         self.wait = wait
         self.max_bytes = max_bytes
+        self.credentials = credentials
         self.rejected = Rejections(self.metrics.rejected, log)
         """Messages refused, by reason (the codec's bounded reasons)."""
         self._acks: queue.SimpleQueue[Ack] = queue.SimpleQueue()
@@ -79,13 +83,14 @@ class ActorService:
 
     def _on_ack(self, key: str, payload: bytes) -> None:
         try:
-            self._acks.put(decode(payload, Ack))
+            self._acks.put(self.credentials.open(payload, Ack, "replay")[0])
         except WireError as exc:
             self.rejected.refuse(key, exc)
 
     def _on_weights(self, key: str, payload: bytes) -> None:
         try:
-            weights = decode(payload, Weights, max_bytes=self.max_bytes)
+            weights = self.credentials.open(payload, Weights, "learner", max_bytes=self.max_bytes)[0]
+            self.core.check_offer(weights.policy_version)  # a forged version 1e9 must not fill the slot
         except WireError as exc:
             self.rejected.refuse(key, exc)
             return
@@ -122,10 +127,10 @@ class ActorService:
         self._apply()
         tick = self.core.tick(now)
         for batch in tick.batches:
-            self.bus.publish(topics.transitions(self.run), encode(batch), reliable=True)
+            self.bus.publish(topics.transitions(self.run), self.credentials.seal(batch), reliable=True)
             self.metrics.batches.labels("sent").inc()
         for batch in self.core.outbox.due(now):
-            self.bus.publish(topics.transitions(self.run), encode(batch), reliable=True)
+            self.bus.publish(topics.transitions(self.run), self.credentials.seal(batch), reliable=True)
             self.metrics.batches.labels("resent").inc()
         self._count(tick.steps)
         if tick.steps:

@@ -32,7 +32,15 @@ def run(config: EvaluatorConfig) -> None:
     metrics = EvaluatorMetrics()
     with Host(config.bus, config.service, metrics.registry) as host:
         service = host.closing(
-            EvaluatorService(host.bus, run_name, core, every=config.every, name=name, metrics=metrics)
+            EvaluatorService(
+                host.bus,
+                run_name,
+                core,
+                every=config.every,
+                name=name,
+                metrics=metrics,
+                credentials=host.credentials,
+            )
         )
         resumed = "" if core.last_version is None else f", resuming after version {core.last_version}"
         acting = ("sampled" if config.sample else "argmax") + (", expert labels" if config.labels else "")

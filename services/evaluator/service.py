@@ -9,11 +9,11 @@ from collections.abc import Callable
 from typing import Protocol
 
 from common.errors import WireError
-from common.policy.weights import WEIGHTS_MAX_BYTES
+from common.policy.weights import WEIGHTS_MAX_BYTES, check_version
 from common.wire import topics
 from common.wire.bus import Bus, Handle
-from common.wire.codec import decode, encode
 from common.wire.messages import EvalReport, Weights
+from common.wire.signing import UNAUTHENTICATED, Credentials
 from services.evaluator.core import EvaluationCancelled
 from services.evaluator.metrics import EvaluatorMetrics
 from services.host import Rejections
@@ -52,6 +52,7 @@ class EvaluatorService:
         metrics: where the counters go.
         weights_timeout: seconds the start-up weights query waits.
         max_bytes: the decode limit of a Weights message.
+        credentials: signs the reports; with trusted keys, weights must be the learner's.
     """
 
     def __init__(
@@ -65,6 +66,7 @@ class EvaluatorService:
         metrics: EvaluatorMetrics | None = None,
         weights_timeout: float = 5.0,
         max_bytes: int = WEIGHTS_MAX_BYTES,
+        credentials: Credentials = UNAUTHENTICATED,
     ) -> None:
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
@@ -75,6 +77,7 @@ class EvaluatorService:
         self.metrics = metrics or EvaluatorMetrics()
         self.weights_timeout = weights_timeout
         self.max_bytes = max_bytes
+        self.credentials = credentials
         self.rejected = Rejections(self.metrics.rejected, log)
         """Messages refused, by reason (the codec's bounded reasons)."""
         self.evaluations = 0
@@ -102,7 +105,10 @@ class EvaluatorService:
 
     def _on_weights(self, key: str, payload: bytes) -> None:
         try:
-            weights = decode(payload, Weights, max_bytes=self.max_bytes)
+            weights = self.credentials.open(payload, Weights, "learner", max_bytes=self.max_bytes)[0]
+            pending = self._pending
+            held = self.last_version if pending is None else pending.policy_version
+            check_version(held, weights.policy_version)  # a forged 1e9 would be "resumed after" forever
         except WireError as exc:
             self.rejected.refuse(key, exc)
             return
@@ -173,7 +179,7 @@ class EvaluatorService:
             self.last_report = report
             self.evaluations += 1
         self.metrics.evaluated(report, seconds)
-        self.bus.publish(topics.eval_reports(self.run), encode(report), reliable=True)
+        self.bus.publish(topics.eval_reports(self.run), self.credentials.seal(report), reliable=True)
         log.info(
             "policy version %d of %s: f1b %.3f f1e %.3f f1a %.3f aed %.3f over %d episodes in %.1f s",
             version,

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from services.config import DEFAULT_PRESET, run_name
+from services.config import DEFAULT_PRESET, flag, run_name
 from services.evaluator.config import EvaluatorConfig
 from services.learner.config import LearnerConfig
 from services.replay.config import ReplayConfig
@@ -35,6 +35,8 @@ class UpConfig:
         eval_episodes: test episodes per evaluation.
         device: the learner's device ("auto": CUDA when there is one).
         seed: actor i acts with seed `seed + i`.
+        learn: start the learner and the evaluator (False: the router, the replay and the actors
+            only, for measuring them alone: `bench.pipeline --learner none`).
         extra: config fields to replace per service ("learner", "actor", ...), for experiments, e.g.
             `{"actor": {"mixture": "episode"}}`.
     """
@@ -54,6 +56,7 @@ class UpConfig:
     eval_episodes: int = EvaluatorConfig.episodes
     device: str = LearnerConfig.device
     seed: int = 0
+    learn: bool = field(default=True, metadata=flag("--no-learner"))
     extra: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     @classmethod
@@ -76,4 +79,5 @@ class UpConfig:
             eval_episodes=args.eval_episodes,
             device=args.device,
             seed=args.seed,
+            learn=args.learn,
         )

@@ -15,8 +15,9 @@ from pathlib import Path
 from typing import IO
 
 from common.errors import InstructioNetError
+from common.wire.signing import make_keys
 from services.config import to_argv
-from services.launcher.plan import HOST, Process, UpConfig, plan
+from services.launcher.plan import HOST, KEYS, Process, UpConfig, plan
 from services.launcher.progress import Progress, scrape
 from services.learner.config import LOG
 from services.signals import stop_on_signals
@@ -85,6 +86,8 @@ class Launcher:
         _check_ports(self.processes, config.router_port)
         config.out.mkdir(parents=True, exist_ok=True)
         router, *others = self.processes
+        # Before any process starts: each one reads its key and the run's trusted keys at start.
+        make_keys(config.out / KEYS, [p.name for p in others])
         self._start(router)
         deadline = time.monotonic() + 30
         while "listening" not in _tail(router.log, 5):
@@ -102,7 +105,7 @@ class Launcher:
         self._print(
             f"up: run {config.run!r}, preset {config.preset}, {config.actors} actor(s), "
             f"router {ports['router']}, "
-            f"everything under {config.out}/"
+            f"everything under {config.out}/ (signing keys in {KEYS}/)"
         )
 
     def exited(self) -> list[tuple[str, int]]:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TypeVar
 
 from common.train.config import train_preset
+from common.wire.signing import TRUSTED_FILE
 from services.actor.config import ActorConfig
 from services.config import BusConfig, ServiceConfig
 from services.evaluator.config import EvaluatorConfig
@@ -19,6 +20,9 @@ from services.router.config import RouterConfig
 __all__ = ["HOST", "Process", "ServiceConfigs", "UpConfig", "plan"]
 
 HOST = "127.0.0.1"
+
+KEYS = "keys"
+"""The run folder's keys: a signing key per process (NAME.key, 0600) and the run's trusted.json."""
 
 ServiceConfigs = RouterConfig | ReplayConfig | LearnerConfig | EvaluatorConfig | ActorConfig
 """What one planned process runs (`services.config.to_argv` gives its command line)."""
@@ -53,7 +57,8 @@ class Process:
 def plan(config: UpConfig) -> list[Process]:
     """The router first, then the replay, the learner, the evaluator and the actors, in start order.
 
-    Every service gets the services' defaults but for its bus (the router on 127.0.0.1), its folder
+    Every service gets the services' defaults but for its bus (the router on 127.0.0.1, its own
+    signing key and the run's trusted keys in `out/keys`, which the launcher makes), its folder
     under `out`, its metrics port (consecutive from `metrics_base`) and what `config` sets; then the
     fields `config.extra` replaces. The replay's rate limit follows the preset unless overridden; its
     tolerance covers a few batches of both sides, so neither stalls on every call.
@@ -63,7 +68,15 @@ def plan(config: UpConfig) -> list[Process]:
         raise ValueError(f"need at least one actor, got {config.actors}")
     out, logs = config.out, config.out / "logs"
     endpoint = f"tcp/{HOST}:{config.router_port}"
-    bus = BusConfig(connect=(endpoint,), run=config.run)
+    keys = out / KEYS
+
+    def bus(name: str) -> BusConfig:  # each process signs with its own key and trusts the run's keys
+        return BusConfig(
+            connect=(endpoint,),
+            run=config.run,
+            signing_key=keys / f"{name}.key",
+            trusted_keys=keys / TRUSTED_FILE,
+        )
 
     def service(index: int) -> ServiceConfig:  # replay 0, learner 1, evaluator 2, actor i 3 + i
         return ServiceConfig(metrics_port=config.metrics_base + index)
@@ -75,7 +88,7 @@ def plan(config: UpConfig) -> list[Process]:
         extra(
             "actor",
             ActorConfig(
-                bus=bus,
+                bus=bus(f"actor{i}"),
                 preset=config.preset,
                 envs=config.envs,
                 alpha=config.alpha,
@@ -89,7 +102,7 @@ def plan(config: UpConfig) -> list[Process]:
     ratio = preset.samples_per_insert if config.samples_per_insert is None else config.samples_per_insert
     actor_batch = max(actor.batch_size for actor in actors)
     replay = ReplayConfig(
-        bus=bus,
+        bus=bus("replay"),
         folder=out / "replay",
         capacity=preset.replay_size,
         samples_per_insert=ratio if ratio > 0 else None,
@@ -100,7 +113,7 @@ def plan(config: UpConfig) -> list[Process]:
         service=service(0),
     )
     learner = LearnerConfig(
-        bus=bus,
+        bus=bus("learner"),
         folder=out / "learner",
         preset=config.preset,
         device=config.device,
@@ -108,7 +121,7 @@ def plan(config: UpConfig) -> list[Process]:
         service=service(1),
     )
     evaluator = EvaluatorConfig(
-        bus=bus,
+        bus=bus("evaluator"),
         folder=out / "eval",
         preset=config.preset,
         episodes=config.eval_episodes,
@@ -118,7 +131,13 @@ def plan(config: UpConfig) -> list[Process]:
     return [
         Process("router", extra("router", RouterConfig(listen=(endpoint,))), logs / "router.log"),
         Process("replay", extra("replay", replay), logs / "replay.log"),
-        Process("learner", extra("learner", learner), logs / "learner.log"),
-        Process("evaluator", extra("evaluator", evaluator), logs / "evaluator.log"),
+        *(
+            [
+                Process("learner", extra("learner", learner), logs / "learner.log"),
+                Process("evaluator", extra("evaluator", evaluator), logs / "evaluator.log"),
+            ]
+            if config.learn
+            else []
+        ),
         *(Process(actor.name, actor, logs / f"{actor.name}.log") for actor in actors),
     ]

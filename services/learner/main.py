@@ -46,6 +46,7 @@ def run(config: LearnerConfig) -> None:
                 batch_size=config.batch_size,
                 metrics=metrics,
                 probe=probe,
+                credentials=host.credentials,
             )
         )
         state = f"resumed at step {core.train_steps}" if core.resumed else "fresh"

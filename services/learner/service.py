@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 import time
 
@@ -14,13 +15,20 @@ from common.train.learner import LearnerCore
 from common.train.probe import HeldOutProbe
 from common.wire import topics
 from common.wire.bus import Bus, Handle
-from common.wire.codec import decode, encode
+from common.wire.codec import excerpt
 from common.wire.messages import SampleBatch, SampleRequest, WeightsAnnouncement
+from common.wire.signing import UNAUTHENTICATED, Credentials
 from services.host import Rejections
 from services.learner.config import LOG
 from services.learner.metrics import LOSS_HEADS, LearnerMetrics
 
 log = logging.getLogger(__name__)
+
+ACTOR_RUN_ID = re.compile(r".{1,64}-[0-9a-f]{8}")
+"""An actor's liveliness token names its run id (services/actor/main.py): anything else is not one."""
+
+MAX_ACTORS = 4096
+"""Actor tokens counted at most (a flood of fake tokens must not grow memory without bound)."""
 
 RATE_WINDOW = 5.0
 """Seconds over which inet_learner_samples_per_second is measured."""
@@ -47,6 +55,8 @@ class LearnerService:
             rate-limited replay's answer is not lost on the way).
         backoff, max_backoff: the first and the longest wait after a round without a batch.
         probe: measured at each publication into `heldout` and inet_learner_heldout_accuracy{head}.
+        credentials: signs the weights and the sample requests; with trusted keys, sample replies
+            must be the replay's.
     """
 
     def __init__(
@@ -62,6 +72,7 @@ class LearnerService:
         max_backoff: float = 5.0,
         metrics: LearnerMetrics | None = None,
         probe: HeldOutProbe | None = None,
+        credentials: Credentials = UNAUTHENTICATED,
     ) -> None:
         self.bus = bus
         self.run = run
@@ -83,6 +94,7 @@ class LearnerService:
         """The last step's figures (loss, loss/HEAD, accuracy/HEAD, grad_norm, lr, policy_lag_versions)."""
         self.samples_per_second = 0.0
         self.probe = probe
+        self.credentials = credentials
         self._sums: dict[str, list[float]] = {}
         """name -> [sum, steps that reported it] of the losses and accuracies since the last publication."""
         self._frames = 0
@@ -151,12 +163,12 @@ class LearnerService:
         return True
 
     def _fetch(self) -> SampleBatch | None:
-        request = encode(SampleRequest(self.core.learner_run_id, self.batch_size))
+        request = self.credentials.seal(SampleRequest(self.core.learner_run_id, self.batch_size))
         replies = self.bus.query(topics.sample(self.run), request, timeout=self.query_timeout)
         self.why = "no sample batch came back (no replay, or one below its minimum size or holding the rate)"
         for reply in replies:
             try:
-                batch = decode(reply, SampleBatch)
+                batch = self.credentials.open(reply, SampleBatch, "replay")[0]
             except WireError as exc:
                 self.rejected.record(exc.reason, "rejected a sample reply: %s", exc)
                 self.why = f"a sample reply was rejected ({exc.reason})"
@@ -175,11 +187,13 @@ class LearnerService:
     def _publish(self) -> None:
         self.core.publish()
         weights = self.core.weights()
-        data = encode(weights, max_bytes=WEIGHTS_MAX_BYTES)
+        data = self.credentials.seal(weights, max_bytes=WEIGHTS_MAX_BYTES)
         self._latest = data  # before the announcement: whoever hears it and asks gets these
         self.bus.publish(topics.weights(self.run), data, reliable=True)
         announcement = WeightsAnnouncement(weights.learner_run_id, weights.policy_version, len(data))
-        self.bus.publish(topics.weights_announce(self.run), encode(announcement), reliable=True)
+        self.bus.publish(
+            topics.weights_announce(self.run), self.credentials.seal(announcement), reliable=True
+        )
         self.published += 1
         self.metrics.weights_published.inc()
         self.metrics.policy_version.set(weights.policy_version)
@@ -215,9 +229,19 @@ class LearnerService:
         try:
             _, instance = topics.parse_liveliness(self.run, key)
         except ValueError as exc:
-            log.warning("ignored a liveliness key: %s", exc)
+            self.rejected.record("bad_liveliness", "ignored a liveliness key: %s", exc)
+            return
+        if not ACTOR_RUN_ID.fullmatch(instance):  # what an actor declares: its run id, name-8 hex
+            self.rejected.record(
+                "bad_liveliness", "ignored an actor token that is no run id: %s", excerpt(instance)
+            )
             return
         with self._actors_lock:
+            if alive and len(self._actors) >= MAX_ACTORS and instance not in self._actors:
+                self.rejected.record(
+                    "bad_liveliness", "ignored an actor token: %d are counted already", MAX_ACTORS
+                )
+                return
             (self._actors.add if alive else self._actors.discard)(instance)
             self.metrics.actors_alive.set(len(self._actors))
 

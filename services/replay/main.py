@@ -20,13 +20,22 @@ def run(config: ReplayConfig) -> None:
     limiter = None if ratio is None else SamplesPerInsert(ratio, config.min_size, config.tolerance)
     core = ReplayCore(config.folder, config.capacity, limiter)
     metrics = ReplayMetrics()
+    metrics.quarantined.set(core.quarantined)
     with Host(config.bus, config.service, metrics.registry) as host:
         service = host.closing(
-            ReplayService(host.bus, run_name, core, name=name, metrics=metrics, max_sample=config.max_sample)
+            ReplayService(
+                host.bus,
+                run_name,
+                core,
+                name=name,
+                metrics=metrics,
+                max_sample=config.max_sample,
+                credentials=host.credentials,
+            )
         )
         print(
-            f"replay {name}: run {run_name!r}, {len(core.store)} transitions restored from {config.folder}, "
-            f"capacity {config.capacity}, {host.connected}",
+            f"replay {name}: run {run_name!r}, {len(core.store)} transitions restored from {config.folder} "
+            f"({core.quarantined} journal records quarantined), capacity {config.capacity}, {host.connected}",
             flush=True,
         )
         run_id = f"{name}-{uuid.uuid4().hex[:8]}"

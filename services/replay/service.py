@@ -11,11 +11,12 @@ import numpy as np
 from common.errors import WireError
 from common.wire import topics
 from common.wire.bus import Bus, Handle
-from common.wire.codec import decode, encode
+from common.wire.codec import excerpt
 from common.wire.messages import SampleRequest, TransitionBatch
+from common.wire.signing import UNAUTHENTICATED, Credentials, owns
 from services.host import Rejections
 from services.replay.config import MAX_SAMPLE
-from services.replay.core import BatchConflict, ReplayCore
+from services.replay.core import BadBatch, BatchConflict, ReplayCore
 from services.replay.limiter import RateLimitTimeout
 from services.replay.metrics import ReplayMetrics
 
@@ -46,6 +47,9 @@ class ReplayService:
         insert_timeout: seconds an insert waits for the rate limiter before it is left unacknowledged.
         queue_size: decoded batches waiting for the insert worker.
         max_sample: the most transitions one SampleRequest may ask for; more is refused ("too_many").
+        credentials: signs the acks and the sample replies; with trusted keys, a batch must be signed
+            by the actor key that owns its `actor_run_id` (`signing.owns`) and a sample request by the
+            learner's.
     """
 
     def __init__(
@@ -61,12 +65,14 @@ class ReplayService:
         metrics: ReplayMetrics | None = None,
         queue_size: int = 64,
         max_sample: int = MAX_SAMPLE,
+        credentials: Credentials = UNAUTHENTICATED,
     ) -> None:
         self.bus = bus
         self.run = run
         self.core = core
         self.sample_timeout = sample_timeout
         self.max_sample = max_sample
+        self.credentials = credentials
         self.insert_timeout = insert_timeout
         self.metrics = metrics or ReplayMetrics()
         self.rejected = Rejections(self.metrics.rejected, log)
@@ -93,12 +99,16 @@ class ReplayService:
 
     def _on_transitions(self, key: str, payload: bytes) -> None:
         try:
-            batch = decode(payload, TransitionBatch)
+            batch, body, signer = self.credentials.open(payload, TransitionBatch, "actor")
+            if self.credentials.authenticated and not owns(signer, batch.actor_run_id):
+                raise WireError(
+                    "wrong_signer", f"the key {signer} does not own {excerpt(batch.actor_run_id)}"
+                )
         except WireError as exc:
             self.rejected.refuse(key, exc)
             return
         try:
-            self._queue.put_nowait((batch, payload))  # the payload is journaled as received
+            self._queue.put_nowait((batch, body))  # the inner bytes are journaled as received
         except queue.Full:
             self.rejected.record(
                 "overloaded",
@@ -123,6 +133,9 @@ class ReplayService:
                 "conflict", "left unacknowledged: %s (logged once per actor run)" if first else None, exc
             )
             return
+        except BadBatch as exc:  # a row that cannot be trained on: nothing stored, nothing acked
+            self.rejected.record("bad_row", "left unacknowledged: %s", exc)
+            return
         except RateLimitTimeout as exc:
             self.rejected.record(
                 "rate_limited",
@@ -135,7 +148,7 @@ class ReplayService:
             return
         finally:
             self._gauges()
-        self.bus.publish(topics.acks(self.run, batch.actor_run_id), encode(ack), reliable=True)
+        self.bus.publish(topics.acks(self.run, batch.actor_run_id), self.credentials.seal(ack), reliable=True)
         self.acked += 1
         self.metrics.batches.labels("duplicate" if ack.duplicate else "stored").inc()
         self.metrics.inserts.inc(ack.accepted)
@@ -154,7 +167,7 @@ class ReplayService:
 
     def _on_sample(self, payload: bytes) -> bytes:
         try:
-            request = decode(payload, SampleRequest)
+            request = self.credentials.open(payload, SampleRequest, "learner")[0]
         except WireError as exc:
             self.rejected.record(exc.reason)
             raise
@@ -169,7 +182,7 @@ class ReplayService:
             self.metrics.samples.inc(request.count)
         finally:
             self._gauges()
-        return encode(drawn)
+        return self.credentials.seal(drawn)
 
     def close(self) -> None:
         """Undeclare everything and close the core's journal; waiting inserts and samples give up first."""

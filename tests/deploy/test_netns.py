@@ -9,6 +9,7 @@ replay box scrapes the actor's metrics across the link, as a central Prometheus 
 from __future__ import annotations
 
 import os
+import re
 import secrets
 import shutil
 import subprocess
@@ -21,7 +22,7 @@ from pathlib import Path
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
-from tests.helpers import command, stop
+from tests.helpers import command, first_line, stop
 
 pytestmark = pytest.mark.slow
 RUN = "remote"
@@ -117,7 +118,7 @@ def test_an_actor_in_another_namespace_feeds_the_replay(boxes: tuple[Box, Box], 
             prefix=actor_box.exec, env={"INET_CONNECT": endpoint},
         )  # fmt: skip
         started.append(actor)
-        assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
+        first_line(replay, re.escape("0 transitions restored"))
         deadline = time.monotonic() + 120  # generous: a loaded 2-core box starts a process slowly
         while _scrape(actor_box, central.address, 9102).get("inet_replay_inserts_total", 0) < 4:
             assert actor.poll() is None and time.monotonic() < deadline, actor.communicate(timeout=10)[0]

@@ -6,6 +6,7 @@ their placeholder folder replaced. The router, the replay and the actor are the 
 
 from __future__ import annotations
 
+import re
 import subprocess
 import threading
 import time
@@ -22,7 +23,7 @@ from common.wire.codec import decode, encode
 from common.wire.messages import SampleBatch, SampleRequest
 from common.wire.zenoh_bus import ZenohBus, zenoh_config
 from services.router.main import router_config
-from tests.helpers import command, fails, free_port, stop
+from tests.helpers import command, fails, first_line, free_port, stop
 
 ROOT = Path(__file__).resolve().parents[2]
 ZENOH = ROOT / "deploy" / "zenoh"
@@ -198,7 +199,7 @@ def test_mutual_tls_and_access_control_by_certificate(
         "--batch-size", "4", "--alpha", "1", "--seed", "0", "--metrics-port", str(actor_metrics),
     )  # fmt: skip
     processes.append(actor)
-    assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
+    first_line(replay, re.escape("0 transitions restored"))
     observer, stranger = Inbox(), Inbox()
     evaluator = ZenohBus(connect=[endpoint], config_file=client["evaluator"])
     evaluator.subscribe(topics.transitions(RUN), observer)

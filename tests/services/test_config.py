@@ -306,3 +306,32 @@ def test_rejections_are_logged_at_most_once_per_reason_per_interval(caplog: pyte
         "rejected a message on inet/x: field",
         "rejected a message on inet/x: junk (and 4999 more not_msgpack since the last line)",
     ]
+
+
+def test_key_flags_and_their_environment_fallbacks_read_the_files(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from common.errors import InstructioNetError
+    from common.wire.signing import make_keys
+    from services.host import security_notes
+
+    keys = make_keys(tmp_path / "keys", ["learner"])
+    parser = build_parser()
+    argv = ["learner", "--connect", "tcp/127.0.0.1:7447", "--dir", str(tmp_path / "l")]
+    plain = BusConfig.from_args(parser.parse_args(argv))
+    assert plain.signing_key is None and plain.trusted_keys is None
+    assert [n for n in security_notes(plain, plain.credentials()) if "unauthenticated" in n]
+    monkeypatch.setenv("INET_SIGNING_KEY", str(keys["learner"]))
+    monkeypatch.setenv("INET_TRUSTED_KEYS", str(tmp_path / "keys" / "trusted.json"))
+    signed = BusConfig.from_args(parser.parse_args(argv))
+    assert signed.signing_key == keys["learner"]
+    credentials = signed.credentials()
+    assert credentials.authenticated and credentials.signer is not None
+    assert security_notes(signed, credentials) == []
+    keys["learner"].chmod(0o644)
+    assert "readable by others" in security_notes(signed, credentials)[0]
+    (tmp_path / "bad.key").write_text("{}")
+    with pytest.raises(InstructioNetError, match="--signing-key: .*bad.key"):
+        BusConfig.from_args(parser.parse_args([*argv, "--signing-key", str(tmp_path / "bad.key")]))
+    with pytest.raises(InstructioNetError, match="--trusted-keys: .*cannot read"):
+        BusConfig.from_args(parser.parse_args([*argv, "--trusted-keys", str(tmp_path / "none.json")]))

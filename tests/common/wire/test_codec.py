@@ -20,6 +20,7 @@ from common.wire.messages import (
     InstructionImage,
     SampleBatch,
     SampleRequest,
+    Signed,
     Transition,
     TransitionBatch,
     Weights,
@@ -85,6 +86,7 @@ def examples() -> list[object]:
         SampleBatch(batch.transitions, batch.instructions, 1000, 5000),
         EvalReport("learner-1", 100, "rc-4/test", 50, 0.9, 0.8, 0.5, 1.25),
         Heartbeat("actor", "0", "actor-7f3a", 1.7e9, 41, {"transitions_total": 12.0}),
+        Signed("replay", bytes(range(64)), b"\x83\xa4type"),
     ]
 
 

@@ -12,6 +12,7 @@ import pytest
 from cli import build_parser
 from common.errors import InstructioNetError
 from common.train.config import TrainConfigError, train_preset
+from common.wire.signing import make_keys
 from services.actor.config import ActorConfig
 from services.config import to_argv
 from services.launcher.main import Launcher
@@ -32,6 +33,7 @@ def test_every_service_gets_a_command_line_the_real_parser_accepts(tmp_path: Pat
         "actor2",
     ]
     parser = build_parser()
+    make_keys(tmp_path / "keys", [p.name for p in processes[1:]])  # what the launcher does first
     for process in processes:
         args = parser.parse_args(to_argv(process.config))
         assert args.command == process.role == process.name.rstrip("0123456789")
@@ -40,6 +42,9 @@ def test_every_service_gets_a_command_line_the_real_parser_accepts(tmp_path: Pat
         if process.name != "router":
             assert args.connect == ["tcp/127.0.0.1:7000"] and args.run == "up"
             assert args.metrics_port == process.metrics_port
+            # Each process signs with its own key and trusts the run's keys.
+            assert args.signing_key == tmp_path / "keys" / f"{process.name}.key"
+            assert args.trusted_keys == tmp_path / "keys" / "trusted.json"
     assert [p.metrics_port for p in processes] == [0, 8000, 8001, 8002, 8003, 8004, 8005]
     actors = [parser.parse_args(to_argv(p.config)) for p in processes[4:]]
     assert (
@@ -48,6 +53,11 @@ def test_every_service_gets_a_command_line_the_real_parser_accepts(tmp_path: Pat
     replay = parser.parse_args(to_argv(processes[1].config))
     assert replay.samples_per_insert == train_preset("rc2-cpu").samples_per_insert
     assert replay.dir == tmp_path / "replay" and replay.capacity == train_preset("rc2-cpu").replay_size
+
+
+def test_without_learning_only_the_router_the_replay_and_the_actors_start(tmp_path: Path) -> None:
+    processes = plan(UpConfig(out=tmp_path, actors=2, learn=False))
+    assert [p.name for p in processes] == ["router", "replay", "actor0", "actor1"]
 
 
 def test_a_zero_rate_turns_the_limiter_off_and_extra_fields_reach_their_service(tmp_path: Path) -> None:

@@ -65,7 +65,7 @@ def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
         ]
         learner = command(*learner_args)  # starts while the replay does: both import for seconds
         processes += [replay, learner]
-        assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
+        first_line(replay, re.escape("0 transitions restored"))
         deadline = time.monotonic() + 20
         while not feeder.matched(topics.transitions(RUN)) and time.monotonic() < deadline:
             time.sleep(0.05)

@@ -94,8 +94,9 @@ def test_weights_are_published_every_k_steps_and_served_to_late_joiners(
         train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu", publish_every=2, checkpoint_every=3
     )
     service = LearnerService(InProcessBus(network), RUN, core, name="l1", batch_size=3)
-    token = observer.declare_token(topics.liveliness(RUN, "actor", "a1"))
-    assert _wait(lambda: service.actors_alive == 1)
+    token = observer.declare_token(topics.liveliness(RUN, "actor", "a1-0123abcd"))
+    fakes = [observer.declare_token(topics.liveliness(RUN, "actor", name)) for name in ("a1", "x-12345678z")]
+    assert _wait(lambda: service.actors_alive == 1 and service.rejected["bad_liveliness"] == 2)
     stop = serving(service)
     assert _wait(lambda: len(announced) >= 3)
     stop.set()
@@ -111,6 +112,8 @@ def test_weights_are_published_every_k_steps_and_served_to_late_joiners(
     to_model(newest)  # a late joiner builds the model from the answer alone
     assert (tmp_path / "checkpoint.pt").exists()  # checkpoint_every 3 passed
     token.close()
+    for fake in fakes:
+        fake.close()
     assert _wait(lambda: service.actors_alive == 0)
     metrics = _metrics(service)
     assert metrics[("inet_learner_train_steps_total", ())] == core.train_steps >= 4
@@ -188,3 +191,18 @@ def test_each_publication_measures_the_held_out_probe(
     assert 0.0 <= mode <= 1.0 and ("inet_learner_heldout_accuracy", (("head", "color"),)) in metrics
     service.close()
     replay.bus.close()
+
+
+def test_actor_tokens_are_counted_up_to_a_bound(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("services.learner.service.MAX_ACTORS", 2)
+    network = InProcessNetwork()
+    observer = InProcessBus(network)
+    core = LearnerCore(train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu")
+    service = LearnerService(InProcessBus(network), RUN, core, name="l1", batch_size=3)
+    tokens = [observer.declare_token(topics.liveliness(RUN, "actor", f"a{i}-0123abcd")) for i in range(3)]
+    assert _wait(lambda: service.actors_alive == 2 and service.rejected["bad_liveliness"] == 1)
+    for token in tokens:
+        token.close()
+    assert _wait(lambda: service.actors_alive == 0)
+    service.close()
+    observer.close()

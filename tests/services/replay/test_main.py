@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 import urllib.request
@@ -19,7 +20,7 @@ from common.wire.codec import decode, encode
 from common.wire.messages import Ack, Heartbeat, SampleBatch, SampleRequest
 from common.wire.zenoh_bus import ZenohBus
 from tests.fakes import FakeRenderer
-from tests.helpers import command, fails, free_port, stop
+from tests.helpers import command, fails, first_line, free_port, stop
 
 pytestmark = pytest.mark.slow
 RUN = "e2e"
@@ -49,7 +50,7 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
         port = free_port()
         replay = command(*replay_args, "--status-every", "0.5", "--metrics-port", str(port))
         processes.append(replay)
-        assert replay.stdout is not None and "0 transitions restored" in replay.stdout.readline()
+        first_line(replay, re.escape("0 transitions restored"))
         actor = ZenohBus(connect=[endpoint])
         acks: list[Ack] = []
         got = threading.Event()
@@ -83,7 +84,7 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
         assert "stopped with 16 inserted" in stop(replay)
         restarted = command(*replay_args, "--metrics-port", "0")
         processes.append(restarted)
-        assert restarted.stdout is not None and "16 transitions restored" in restarted.stdout.readline()
+        first_line(restarted, re.escape("16 transitions restored"))
         sample = _sample(actor, 8)
         assert sample is not None and len(sample.transitions) == 8 and sample.replay_size == 16
         actor.close()
