@@ -22,6 +22,7 @@ services:
     <<: *host
     command:
       - replay
+      - --signing-key=/run/secrets/replay_key
       - --run=${INET_RUN:-default}
       - --dir=/data/replay
       - --capacity=${INET_REPLAY_CAPACITY:-8192}
@@ -35,6 +36,7 @@ services:
     <<: *host
     command:
       - learner
+      - --signing-key=/run/secrets/learner_key
       - --run=${INET_RUN:-default}
       - --preset=${INET_PRESET:-rc2-cpu}
       - --dir=/data/learner
@@ -53,6 +55,7 @@ services:
     volumes: [actor-ports:/run/inet-ports]
     command:
       - actor
+      - --signing-key=/run/secrets/actor_key
       - --run=${INET_RUN:-default}
       - --preset=${INET_PRESET:-rc2-cpu}
       - --metrics-addr=127.0.0.1
@@ -61,6 +64,7 @@ services:
     <<: *host
     command:
       - evaluator
+      - --signing-key=/run/secrets/evaluator_key
       - --run=${INET_RUN:-default}
       - --preset=${INET_PRESET:-rc2-cpu}
       - --dir=/data/eval

@@ -1,6 +1,7 @@
 # InstructioNet on one workstation: `docker compose up` in deploy/ (deploy/README.md, "Workstation:
 # docker compose"). Every service runs the same image, whose entrypoint is `instructionet`; they reach
 # each other through the router by its service name, on compose's own bridge network.
+#   instructionet keys deploy/keys learner replay evaluator actor     (once: the signing keys)
 #   scripts/docker_wheels.sh && docker compose -f deploy/compose.yaml up --build --scale actor=4
 # Knobs (environment or deploy/.env), defaults in the commands below: INET_IMAGE, INET_BASE_IMAGE,
 # INET_PRESET, INET_RUN, INET_REPLAY_CAPACITY, INET_SAMPLES_PER_INSERT (the preset's rate: rc2-cpu 8),
@@ -19,6 +20,7 @@ x-service: &service
   restart: on-failure
   environment:
     INET_CONNECT: tcp/router:7447
+    INET_TRUSTED_KEYS: /run/secrets/trusted_keys
   depends_on: [router]
 
 services:
@@ -31,8 +33,10 @@ services:
 
   replay:
     <<: *service
+    secrets: [trusted_keys, replay_key]
     command:
       - replay
+      - --signing-key=/run/secrets/replay_key
       - --run=${INET_RUN:-default}
       - --dir=/data/replay
       - --capacity=${INET_REPLAY_CAPACITY:-8192}
@@ -44,8 +48,10 @@ services:
 
   learner:
     <<: *service
+    secrets: [trusted_keys, learner_key]
     command:
       - learner
+      - --signing-key=/run/secrets/learner_key
       - --run=${INET_RUN:-default}
       - --preset=${INET_PRESET:-rc2-cpu}
       - --dir=/data/learner
@@ -58,16 +64,20 @@ services:
   # Prometheus finds every replica through compose's DNS (prometheus/prometheus.yml).
   actor:
     <<: *service
+    secrets: [trusted_keys, actor_key]
     command:
       - actor
+      - --signing-key=/run/secrets/actor_key
       - --run=${INET_RUN:-default}
       - --preset=${INET_PRESET:-rc2-cpu}
       - --metrics-addr=0.0.0.0
 
   evaluator:
     <<: *service
+    secrets: [trusted_keys, evaluator_key]
     command:
       - evaluator
+      - --signing-key=/run/secrets/evaluator_key
       - --run=${INET_RUN:-default}
       - --preset=${INET_PRESET:-rc2-cpu}
       - --dir=/data/eval
@@ -103,6 +113,16 @@ services:
       - ./grafana/dashboards:/etc/grafana/dashboards:ro
       - grafana:/var/lib/grafana
     ports: ["${INET_PUBLISH_ADDR:-127.0.0.1}:3000:3000"]
+
+# Signed messages (docs/wire.md, Signatures): a key per role and the trusted keys, made once with
+#   instructionet keys deploy/keys learner replay evaluator actor
+# (INET_KEYS: another folder). Scaled actors share the key "actor", which owns the run ids actor-...
+secrets:
+  trusted_keys: {file: "${INET_KEYS:-./keys}/trusted.json"}
+  replay_key: {file: "${INET_KEYS:-./keys}/replay.key"}
+  learner_key: {file: "${INET_KEYS:-./keys}/learner.key"}
+  evaluator_key: {file: "${INET_KEYS:-./keys}/evaluator.key"}
+  actor_key: {file: "${INET_KEYS:-./keys}/actor.key"}
 
 volumes:
   replay:

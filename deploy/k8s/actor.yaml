@@ -21,7 +21,7 @@ spec:
       containers:
         - name: actor
           image: instructionet:latest
-          args: ["actor", "--preset", "rc2", "--envs", "8", "--threads", "2",
+          args: ["actor", "--signing-key", "/etc/instructionet/keys/actor.key", "--preset", "rc2", "--envs", "8", "--threads", "2",
                  "--metrics-addr", "0.0.0.0", "--metrics-port", "9105"]
           envFrom:
             - configMapRef: {name: inet-bus}
@@ -33,8 +33,18 @@ spec:
           volumeMounts:
             - {name: zenoh, mountPath: /etc/instructionet/zenoh, readOnly: true}
             - {name: tls, mountPath: /etc/instructionet/tls, readOnly: true}
+            - {name: keys, mountPath: /etc/instructionet/keys, readOnly: true}
       volumes:
         - name: zenoh
           configMap: {name: inet-zenoh, optional: true}
         - name: tls
           secret: {secretName: inet-tls-actor, optional: true}
+        # Its own signing key and the trusted keys only, out of the run's Secret inet-keys
+        # (deploy/README.md, "Signed messages"): a pod never holds another role's private key.
+        - name: keys
+          secret:
+            secretName: inet-keys
+            defaultMode: 0400
+            items:
+              - {key: actor.key, path: actor.key}
+              - {key: trusted.json, path: trusted.json}

@@ -9,3 +9,5 @@ metadata:
   labels: {app.kubernetes.io/part-of: instructionet}
 data:
   INET_CONNECT: tcp/router:7447
+  # The run's public keys, mounted from the Secret inet-keys next to each pod's own signing key.
+  INET_TRUSTED_KEYS: /etc/instructionet/keys/trusted.json

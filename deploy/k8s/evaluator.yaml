@@ -31,7 +31,7 @@ spec:
       containers:
         - name: evaluator
           image: instructionet:latest
-          args: ["evaluator", "--preset", "rc2", "--dir", "/data/eval", "--episodes", "100", "--every", "10",
+          args: ["evaluator", "--signing-key", "/etc/instructionet/keys/evaluator.key", "--preset", "rc2", "--dir", "/data/eval", "--episodes", "100", "--every", "10",
                  "--metrics-addr", "0.0.0.0", "--metrics-port", "9104"]
           envFrom:
             - configMapRef: {name: inet-bus}
@@ -43,6 +43,7 @@ spec:
             - {name: data, mountPath: /data/eval}
             - {name: zenoh, mountPath: /etc/instructionet/zenoh, readOnly: true}
             - {name: tls, mountPath: /etc/instructionet/tls, readOnly: true}
+            - {name: keys, mountPath: /etc/instructionet/keys, readOnly: true}
       volumes:
         - name: data
           persistentVolumeClaim: {claimName: evaluator-data}
@@ -50,3 +51,12 @@ spec:
           configMap: {name: inet-zenoh, optional: true}
         - name: tls
           secret: {secretName: inet-tls-evaluator, optional: true}
+        # Its own signing key and the trusted keys only, out of the run's Secret inet-keys
+        # (deploy/README.md, "Signed messages"): a pod never holds another role's private key.
+        - name: keys
+          secret:
+            secretName: inet-keys
+            defaultMode: 0400
+            items:
+              - {key: evaluator.key, path: evaluator.key}
+              - {key: trusted.json, path: trusted.json}

@@ -32,7 +32,7 @@ spec:
       containers:
         - name: learner
           image: instructionet:cuda
-          args: ["learner", "--preset", "rc2", "--dir", "/data/learner", "--device", "cuda",
+          args: ["learner", "--signing-key", "/etc/instructionet/keys/learner.key", "--preset", "rc2", "--dir", "/data/learner", "--device", "cuda",
                  "--metrics-addr", "0.0.0.0", "--metrics-port", "9103"]
           envFrom:
             - configMapRef: {name: inet-bus}
@@ -45,6 +45,7 @@ spec:
             - {name: data, mountPath: /data/learner}
             - {name: zenoh, mountPath: /etc/instructionet/zenoh, readOnly: true}
             - {name: tls, mountPath: /etc/instructionet/tls, readOnly: true}
+            - {name: keys, mountPath: /etc/instructionet/keys, readOnly: true}
       volumes:
         - name: data
           persistentVolumeClaim: {claimName: learner-data}
@@ -52,3 +53,12 @@ spec:
           configMap: {name: inet-zenoh, optional: true}
         - name: tls
           secret: {secretName: inet-tls-learner, optional: true}
+        # Its own signing key and the trusted keys only, out of the run's Secret inet-keys
+        # (deploy/README.md, "Signed messages"): a pod never holds another role's private key.
+        - name: keys
+          secret:
+            secretName: inet-keys
+            defaultMode: 0400
+            items:
+              - {key: learner.key, path: learner.key}
+              - {key: trusted.json, path: trusted.json}

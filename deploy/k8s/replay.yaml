@@ -22,7 +22,7 @@ spec:
       containers:
         - name: replay
           image: instructionet:latest
-          args: ["replay", "--dir", "/data/replay", "--capacity", "32768", "--samples-per-insert", "2",
+          args: ["replay", "--signing-key", "/etc/instructionet/keys/replay.key", "--dir", "/data/replay", "--capacity", "32768", "--samples-per-insert", "2",
                  "--metrics-addr", "0.0.0.0", "--metrics-port", "9102"]
           envFrom:
             - configMapRef: {name: inet-bus}
@@ -34,11 +34,21 @@ spec:
             - {name: data, mountPath: /data/replay}
             - {name: zenoh, mountPath: /etc/instructionet/zenoh, readOnly: true}
             - {name: tls, mountPath: /etc/instructionet/tls, readOnly: true}
+            - {name: keys, mountPath: /etc/instructionet/keys, readOnly: true}
       volumes:
         - name: zenoh
           configMap: {name: inet-zenoh, optional: true}
         - name: tls
           secret: {secretName: inet-tls-replay, optional: true}
+        # Its own signing key and the trusted keys only, out of the run's Secret inet-keys
+        # (deploy/README.md, "Signed messages"): a pod never holds another role's private key.
+        - name: keys
+          secret:
+            secretName: inet-keys
+            defaultMode: 0400
+            items:
+              - {key: replay.key, path: replay.key}
+              - {key: trusted.json, path: trusted.json}
   volumeClaimTemplates:
     - metadata:
         name: data

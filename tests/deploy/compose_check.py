@@ -20,6 +20,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+from common.wire.signing import make_keys
 from tests.deploy.prom import Prometheus, free_ports, host_config, wait_for, write_targets
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -89,6 +90,9 @@ def check(image: str, work: Path, project: str) -> dict[str, float]:
         "INET_EVAL_EPISODES": "1",
         "INET_EVAL_EVERY": "2",
     }
+    # The services sign what they send and trust only the run's keys (deploy/compose.yaml's secrets).
+    make_keys(work / "keys", ["learner", "replay", "evaluator", "actor"])
+    env["INET_KEYS"] = str(work / "keys")
     actors_file = work / "actors.json"
     write_targets(actors_file, [])
     targets = {

@@ -199,3 +199,14 @@ def test_the_prometheus_configs_are_found() -> None:
 def test_promtool_accepts_every_prometheus_config(path: Path) -> None:
     run = subprocess.run(["promtool", "check", "config", str(path)], capture_output=True, text=True)
     assert run.returncode == 0, run.stdout + run.stderr
+
+
+def test_every_service_signs_with_its_own_secret_and_trusts_the_run_keys() -> None:
+    base, host = _load(COMPOSE), _load(HOST)
+    assert set(base["secrets"]) == {"trusted_keys", *(f"{svc}_key" for svc in SERVICES)}
+    for svc in SERVICES:
+        service = base["services"][svc]
+        assert service["secrets"] == ["trusted_keys", f"{svc}_key"]
+        assert service["environment"]["INET_TRUSTED_KEYS"] == "/run/secrets/trusted_keys"
+        for commands in (service["command"], host["services"][svc]["command"]):
+            assert f"--signing-key=/run/secrets/{svc}_key" in commands
