@@ -147,6 +147,8 @@ class Result(NamedTuple):
     mb_per_s: float
     cpu_ms_per_batch: float
     """CPU time of this process (every thread, zenoh's included) and of the router, per batch."""
+    router_cpu_ms_per_mb: float
+    """CPU time of the router alone per MB of batches sent (0 on the in-process bus, which has none)."""
     resends: int
 
 
@@ -180,14 +182,16 @@ def run_once(make_bus: Callable[[], Bus], numbered: Sequence[Numbered], router_p
                     "ack subscriber", functools.partial(replay_bus.matched, topics.acks(RUN, sender.name))
                 )
             threads = [threading.Thread(target=s.run, args=(time.monotonic() + DEADLINE,)) for s in senders]
-            cpu = time.process_time() + cpu_seconds(router_pid)
+            router_before = cpu_seconds(router_pid)
+            cpu = time.process_time() + router_before
             start = time.perf_counter()
             for thread in threads:
                 thread.start()
             for thread in threads:
                 thread.join()
             seconds = time.perf_counter() - start
-            cpu = time.process_time() + cpu_seconds(router_pid) - cpu
+            router_cpu = cpu_seconds(router_pid) - router_before
+            cpu = time.process_time() + router_before + router_cpu - cpu
             for sender in senders:
                 if sender.error is not None:
                     raise RuntimeError(f"{sender.name} failed") from sender.error
@@ -208,7 +212,13 @@ def run_once(make_bus: Callable[[], Bus], numbered: Sequence[Numbered], router_p
             replay_bus.close()
     sent = sum(s.sent_bytes for s in senders)
     resends = sum(s.outbox.resends for s in senders)
-    return Result(total * BATCH / seconds, sent / MB / seconds, 1000 * cpu / total, resends)
+    return Result(
+        total * BATCH / seconds,
+        sent / MB / seconds,
+        1000 * cpu / total,
+        1000 * router_cpu / (sent / MB),
+        resends,
+    )
 
 
 def _free_port() -> int:
@@ -311,6 +321,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         figures[f"cpu_ms_per_batch_{name}"] = round(statistics.median(r.cpu_ms_per_batch for r in results), 3)
         units |= {f"transitions_per_s_{name}": "transitions/s", f"mb_per_s_{name}": "MB/s"}
         units[f"cpu_ms_per_batch_{name}"] = "ms of CPU (this process and the router) per batch of 64"
+    # The capacity model's router cost (docs/services.md): its CPU per MB forwarded, both actor counts.
+    figures["router_cpu_ms_per_mb"] = round(
+        statistics.median(r.router_cpu_ms_per_mb for n in (1, 2) for r in runs[f"zenoh_{n}"]), 3
+    )
+    units["router_cpu_ms_per_mb"] = "ms of router CPU per MB of transition batches (each crosses it once)"
     for n in (1, 2):
         figures[f"bus_overhead_fraction_{n}"] = round(statistics.median(overheads[n]), 4)
         units[f"bus_overhead_fraction_{n}"] = "median over back-to-back pairs of 1 - zenoh/in-process rate"

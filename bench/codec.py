@@ -14,7 +14,8 @@ from common.policy.config import preset
 from common.policy.network import InstructioNet
 from common.train.transitions import batch_from_steps
 from common.wire import codec
-from common.wire.messages import TransitionBatch, Weights
+from common.wire.messages import Signed, TransitionBatch, Weights
+from common.wire.signing import Keyring, Signer
 
 BATCH = 64
 MB = 1e6
@@ -23,6 +24,20 @@ MB = 1e6
 def rate(fn: Callable[[], object], units: float, repeats: int) -> float:
     """Median units per second of fn()."""
     return units / statistics.median(time_repeats(lambda _: fn(), repeats))
+
+
+def signing_ms(body: bytes, repeats: int) -> tuple[float, float]:
+    """Median ms to sign `body` (one encoded message) into its envelope, and to check that envelope."""
+    signer = Signer.generate("actor0")
+    trusted = Keyring({signer.name: signer.key.public_key()})
+    sealed = signer.sign(body)
+
+    def check() -> None:
+        trusted.verify(codec.decode(sealed, Signed, max_bytes=len(sealed)))
+
+    sign = statistics.median(time_repeats(lambda _: signer.sign(body), repeats))
+    verify = statistics.median(time_repeats(lambda _: check(), repeats))
+    return 1000 * sign, 1000 * verify
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -58,9 +73,14 @@ def main(argv: Sequence[str] | None = None) -> None:
             lambda: codec.decode(weights_data, Weights), len(weights_data) / MB, max(5, repeats // 10)
         ),
     }
+    # Ed25519 over the blake2b-256 digest (common/wire/signing.py): a batch, and the small preset's weights.
+    figures["sign_ms_per_batch"], figures["verify_ms_per_batch"] = signing_ms(data, repeats)
+    few = max(5, repeats // 10)
+    figures["sign_ms_per_weights"], figures["verify_ms_per_weights"] = signing_ms(weights_data, few)
     for name, value in figures.items():
-        print(f"{name}: {value:,.1f}")
+        print(f"{name}: {value:,.3f}")
     units = {name: "MB/s" for name in figures if name.endswith("_mb_per_s")}
+    units |= {name: "ms" for name in figures if "_ms_per_" in name}
     units |= {"batch_bytes": "B", "batch_to_pairs_transitions_per_s": "transitions/s"}
     report("codec", figures, units)
 

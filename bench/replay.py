@@ -193,6 +193,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         }
     figures = {
         "inserts_per_s": round(statistics.median(inserts["ours"]), 1),
+        # The capacity model's replay cost (docs/services.md): decode, validate, journal with fsync, ack.
+        "replay_insert_ms_per_batch": round(1000 * BATCH / statistics.median(inserts["ours"]), 3),
         "sample64_p50_ms": round(1000 * statistics.median(timings["ours"]), 3),
         "sample64_to_batch_ms": round(to_batch, 3),
         "bytes_per_transition_rc8": round(statistics.median(len(encode(b)) / BATCH for b in rc8[:4]), 1),
@@ -209,6 +211,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     units = {
         "inserts_per_s": "transitions/s",
+        "replay_insert_ms_per_batch": "ms of one core per batch of 64 (decode, validate, fsync)",
         "sample64_p50_ms": "ms",
         "sample64_to_batch_ms": "ms",
         "bytes_per_transition_rc8": "B",

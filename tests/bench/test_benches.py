@@ -32,7 +32,12 @@ CONTRACTS = {
         "mb_per_s_zenoh_1",
         "mb_per_s_zenoh_2",
     },
-    "pipeline": {"env_steps_per_s_1", "env_steps_per_s_2", "learner_samples_per_s"},
+    "pipeline": {
+        "env_steps_per_s_1",
+        "env_steps_per_s_2",
+        "learner_samples_per_s",
+        "signing_actor_cpu_fraction",
+    },
     "learning": {
         "rc2_cpu_60min_f1a",
         "rc2_cpu_60min_f1b",
@@ -46,6 +51,10 @@ CONTRACTS = {
         "batch_to_pairs_transitions_per_s",
         "weights_encode_mb_per_s",
         "weights_decode_mb_per_s",
+        "sign_ms_per_batch",
+        "verify_ms_per_batch",
+        "sign_ms_per_weights",
+        "verify_ms_per_weights",
     },
     "expert_solve": {
         "rc2_success",
