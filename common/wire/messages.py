@@ -18,6 +18,21 @@ def _check(condition: bool, message: str) -> None:
         raise ValueError(message)
 
 
+MAX_ID = 128
+"""Longest run id (actor_run_id, learner_run_id) a message may carry: ids go into keys and logs."""
+
+_NOT_IN_KEYS = frozenset("*$/#?")
+
+
+def _run_id(name: str, value: str) -> None:
+    """A run id that can be one bus key chunk (common.wire.topics.name) and is short."""
+    _check(
+        0 < len(value) <= MAX_ID
+        and not any(c in _NOT_IN_KEYS or not c.isprintable() or c.isspace() for c in value),
+        f"{name} is not 1 to {MAX_ID} printable characters without spaces or * $ / # ?",
+    )
+
+
 def _pixel(name: str, value: tuple[int, ...], height: int, width: int) -> None:
     _check(
         len(value) == 2 and 0 <= value[0] < height and 0 <= value[1] < width,
@@ -128,6 +143,7 @@ class TransitionBatch:
     instructions: tuple[InstructionImage, ...] = ()
 
     def __post_init__(self) -> None:
+        _run_id("actor_run_id", self.actor_run_id)  # the ack goes to a key made of it
         _check(self.seq >= 0, f"seq {self.seq} < 0")
         _check_references(self.transitions, self.instructions)
 
@@ -192,6 +208,9 @@ class Weights:
     config: str
     tensors: dict[str, np.ndarray] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        _run_id("learner_run_id", self.learner_run_id)  # logged by every receiver
+
     @property
     def nbytes(self) -> int:
         """Bytes of tensor data."""
@@ -211,6 +230,7 @@ class SampleRequest:
     count: int
 
     def __post_init__(self) -> None:
+        _run_id("learner_run_id", self.learner_run_id)
         _check(self.count >= 1, f"count {self.count} < 1")
 
 

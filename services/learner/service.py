@@ -229,12 +229,14 @@ class LearnerService:
         try:
             _, instance = topics.parse_liveliness(self.run, key)
         except ValueError as exc:
-            self.rejected.record("bad_liveliness", "ignored a liveliness key: %s", exc)
+            if alive:  # a refused token's going is not counted again
+                self.rejected.record("bad_liveliness", "ignored a liveliness key: %s", exc)
             return
         if not ACTOR_RUN_ID.fullmatch(instance):  # what an actor declares: its run id, name-8 hex
-            self.rejected.record(
-                "bad_liveliness", "ignored an actor token that is no run id: %s", excerpt(instance)
-            )
+            if alive:
+                self.rejected.record(
+                    "bad_liveliness", "ignored an actor token that is no run id: %s", excerpt(instance)
+                )
             return
         with self._actors_lock:
             if alive and len(self._actors) >= MAX_ACTORS and instance not in self._actors:

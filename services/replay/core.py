@@ -255,7 +255,7 @@ class ReplayCore:
                 if self._digests.get(key, digest) != digest:
                     self.conflicts += 1
                     raise BatchConflict(
-                        f"batch {batch.actor_run_id}/{batch.seq} is stored with other content"
+                        f"batch {excerpt(batch.actor_run_id)}/{batch.seq} is stored with other content"
                     )
                 self.duplicates += 1
                 return Ack(batch.actor_run_id, batch.seq, 0, True)

@@ -120,7 +120,11 @@ class ReplayService:
 
     def _insert_loop(self) -> None:
         while (item := self._queue.get()) is not None:
-            self._insert(*item)
+            try:
+                self._insert(*item)
+            except Exception:  # one batch must never stop the worker, and with it every actor
+                self.rejected.record("internal", "an insert failed; the worker goes on", level=logging.ERROR)
+                log.exception("the failed insert (batch left unacknowledged)")
 
     def _insert(self, batch: TransitionBatch, payload: bytes) -> None:
         try:

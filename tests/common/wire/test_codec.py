@@ -288,3 +288,12 @@ def test_errors_quote_a_received_value_short_and_escaped() -> None:
         with pytest.raises(WireError) as caught:
             codec.decode(data, max_bytes=1 << 24)
         assert len(str(caught.value)) < 400 and "\x1b" not in str(caught.value)
+
+
+@pytest.mark.parametrize("run_id", ["", "mallory/x-0badf00d", "a b", "x" * 129, "a*"])
+def test_a_run_id_that_cannot_be_a_key_chunk_is_refused(run_id: str) -> None:
+    envelope = msgpack.unpackb(codec.encode(TransitionBatch("ok-0badf00d", 0, ())))
+    envelope["body"]["actor_run_id"] = run_id  # the replay acks on a key made of it
+    with pytest.raises(WireError, match="actor_run_id is not 1 to 128") as caught:
+        codec.decode(msgpack.packb(envelope), TransitionBatch)
+    assert caught.value.reason == "bad_field"
