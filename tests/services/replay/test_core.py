@@ -138,7 +138,7 @@ def test_a_seq_that_comes_again_with_other_content_is_a_conflict_never_a_duplica
     forged = TransitionBatch("actor-a", 1, real[0].transitions, real[0].instructions)  # seq 1, seq 0's rows
     core.insert(real[0])
     assert not core.insert(forged).duplicate  # the forger came first: its rows went in under seq 1
-    with pytest.raises(BatchConflict, match="actor-a/1 is stored with other content"):
+    with pytest.raises(BatchConflict, match="'actor-a'/1 is stored with other content"):
         core.insert(real[1])  # the real seq 1 is refused, not acknowledged as a duplicate
     assert (core.conflicts, core.duplicates) == (1, 0)
     assert core.insert(real[0]).duplicate  # a true resend is still a duplicate
