@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import http.client
 import urllib.error
 import urllib.request
 from collections.abc import Mapping
@@ -18,7 +19,9 @@ def scrape(url: str, timeout: float = 1.0) -> Samples:
     try:
         with urllib.request.urlopen(url, timeout=timeout) as response:
             text = response.read().decode("utf-8")
-    except (urllib.error.URLError, OSError, ValueError):
+    except (urllib.error.URLError, OSError, ValueError, http.client.HTTPException):
+        # HTTPException too: a connect to a loopback port nothing listens on yet can meet itself (TCP
+        # self-connect in the ephemeral range) and read its own request back as a "status line".
         return {}
     found: Samples = {}
     for family in text_string_to_metric_families(text):

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import socket
+import threading
+
 from prometheus_client import CollectorRegistry, Counter, Gauge
 
 from common.telemetry.metrics import serve
@@ -54,3 +57,20 @@ def test_the_line_shows_the_loss_and_the_held_out_accuracies_as_they_move() -> N
     line = progress.line(progress.figures({"learner": learner}), now=1.0)
     assert "loss 2.500" in line and "held-out acc mode 0.41 colour 0.17" in line
     assert "loss - | held-out acc mode - colour -" in progress.line(progress.figures({}), now=2.0)
+
+
+def test_a_scrape_that_reads_no_http_answer_is_empty() -> None:
+    server = socket.create_server(("127.0.0.1", 0))
+
+    def echo() -> None:  # what a TCP self-connect looks like: the request comes back as the answer
+        connection, _ = server.accept()
+        with connection:
+            connection.sendall(connection.recv(4096))
+
+    thread = threading.Thread(target=echo, daemon=True)
+    thread.start()
+    try:
+        assert scrape(f"http://127.0.0.1:{server.getsockname()[1]}/metrics", timeout=5) == {}
+    finally:
+        thread.join(5)
+        server.close()
