@@ -9,40 +9,19 @@ freeze the run on a forged version.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
 
 import msgpack
 import pytest
 
 from tests.security import attacker as wire
 from tests.security.attacker import Attacker, Inbox
-from tests.security.harness import Run, started, wait_for
+from tests.security.harness import Run, wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.egl]
 RUN = "unsigned"
+SIGNED = False
+"""The services of this module sign (conftest.py starts them)."""
 VERSION = 1_000_000_000
-
-
-@pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
-    with started(tmp_path_factory.mktemp("unsigned"), RUN, signed=False) as found:
-        wait_for(
-            lambda: found.evaluator.value("inet_evaluator_evaluations_total") >= 1, 90, "an evaluation", found
-        )
-        yield found
-
-
-@pytest.fixture(scope="module")
-def attacker(run: Run) -> Iterator[Attacker]:
-    client = Attacker(run.endpoint, RUN)
-    yield client
-    client.close()
-
-
-@pytest.fixture(scope="module")
-def acks(attacker: Attacker) -> Inbox:
-    """Every ack the replay sends from here on (to anyone)."""
-    return attacker.listen(wire.all_acks_key(RUN))
 
 
 @pytest.fixture(scope="module")
