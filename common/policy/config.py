@@ -17,6 +17,10 @@ RC_COLORS = 6
 """Palette size of the RC datasets (common.data.registry): the default colour head."""
 
 
+LOSS_BALANCES = ("row", "head")
+"""How the imitation loss weighs its heads (`common.policy.losses.policy_loss`): "row" is the paper's."""
+
+
 class CursorLoss(StrEnum):
     """Cursor (click and release) loss over the expert's mask of equally correct pixels (paper 3.5)."""
 

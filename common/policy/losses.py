@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 
 from common.policy.batch import PolicyBatch
-from common.policy.config import CursorLoss
+from common.policy.config import LOSS_BALANCES, CursorLoss
 from common.policy.network import HEADS, PARAMETERS, HeadLogits, InstructioNet, active_heads
 
 MSE_PROBABILITY = 0.999
@@ -63,7 +63,7 @@ class LossOutput:
     """The total loss and what a trainer logs.
 
     Attributes:
-        total: scalar to minimise: per row, the sum of the losses of its active heads, averaged over rows.
+        total: scalar to minimise (`policy_loss`'s `balance` says how the heads are weighed).
         losses: head -> mean loss over the rows where the head is active (0 where none is).
         accuracy: head -> share of active rows where the argmax equals the label (for click and
             release: the argmax pixel lies inside the mask); absent where no row is active.
@@ -94,6 +94,7 @@ def policy_loss(
     batch: PolicyBatch,
     cursor: CursorLoss = CursorLoss.SUMMED,
     cursor_dropout: float = 0.0,
+    balance: str = "row",
 ) -> LossOutput:
     """Losses of the network's logits against the batch's expert labels.
 
@@ -102,11 +103,19 @@ def policy_loss(
     ASSEMBLE), so the values of unread fields never matter. `cursor_dropout` is the summed-probability
     loss's probability dropout (training only); the other cursor losses have none.
 
+    `balance` "row" (the paper's): per row, the sum of its active heads' losses, averaged over all
+    rows, so a head read on a tenth of the rows (colour, on RC-2) weighs a tenth of the mode.
+    "head": the sum over heads of each head's mean over the rows that read it, so every head read in
+    the batch weighs the same as the mode.
+
     Raises:
-        ValueError: cursor dropout with a cursor loss other than the summed probability.
+        ValueError: cursor dropout with a cursor loss other than the summed probability, or an unknown
+            balance.
     """
     if cursor_dropout and cursor != CursorLoss.SUMMED:
         raise ValueError(f"cursor dropout applies to the summed-probability loss, not {cursor.value}")
+    if balance not in LOSS_BALANCES:
+        raise ValueError(f"loss balance must be one of {LOSS_BALANCES}, got {balance!r}")
     active = active_heads(batch.expert.mode)
     rows = len(batch)
     per_row: dict[str, torch.Tensor] = {}
@@ -137,14 +146,17 @@ def policy_loss(
         gate = active[:, index]
         count = int(gate.sum())
         masked = torch.where(gate, per_row[name], torch.zeros_like(per_row[name]))
-        total = total + masked.sum() / rows
         losses[name] = masked.sum() / max(count, 1)
+        total = total + (losses[name] if balance == "head" else masked.sum() / rows)
         counts[name] = count
         if count:
             accuracy[name] = float(hits[name][gate].float().mean())
     return LossOutput(total, losses, accuracy, counts)
 
 
-def compute_loss(model: InstructioNet, batch: PolicyBatch, cursor_dropout: float = 0.0) -> LossOutput:
+def compute_loss(
+    model: InstructioNet, batch: PolicyBatch, cursor_dropout: float = 0.0, balance: str = "row"
+) -> LossOutput:
     """Teacher-forced forward pass and `policy_loss` with the model's configured cursor loss."""
-    return policy_loss(model(batch.obs, batch.expert), batch, model.config.cursor_loss, cursor_dropout)
+    logits = model(batch.obs, batch.expert)
+    return policy_loss(logits, batch, model.config.cursor_loss, cursor_dropout, balance)

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from common.errors import InstructioNetError
+from common.policy.config import LOSS_BALANCES
 
 
 class TrainConfigError(InstructioNetError, ValueError):
@@ -40,6 +41,9 @@ class TrainConfig:
             (LTRON's training envs: 6; None: never); evaluation envs never do.
         cursor_dropout: dropout on the unnormalised cursor probabilities in the summed-probability
             loss (ltron-torch: 0.5); 0 turns it off.
+        loss_balance: how the loss weighs the heads: "row" (the paper's: per row, the sum of its
+            heads' losses, averaged over rows) or "head" (each head's mean over the rows that read
+            it, summed: a head read on few rows weighs as much as the mode); `policy_loss`.
         eval_sample: held-out evaluation samples every head (the paper), else takes the argmax.
         heldout_states: expert states of test scenes the held-out probe holds (0: no probe); its
             per-head accuracies are logged every epoch (the Trainer) or publication (the learner).
@@ -67,6 +71,7 @@ class TrainConfig:
     expert_warmup_frames: int = 0
     truncate_unchanged: int | None = None
     cursor_dropout: float = 0.0
+    loss_balance: str = "row"
     eval_sample: bool = True
     heldout_states: int = 256
 
@@ -95,6 +100,8 @@ class TrainConfig:
             raise TrainConfigError(f"truncate_unchanged must be >= 1 or None, got {self.truncate_unchanged}")
         if not 0.0 <= self.cursor_dropout < 1.0:
             raise TrainConfigError(f"cursor_dropout must be in [0, 1), got {self.cursor_dropout}")
+        if self.loss_balance not in LOSS_BALANCES:
+            raise TrainConfigError(f"loss_balance must be one of {LOSS_BALANCES}, got {self.loss_balance!r}")
         cursor_loss = str(self.policy_overrides.get("cursor_loss", "summed"))
         if self.cursor_dropout and cursor_loss != "summed":
             raise TrainConfigError(

@@ -113,6 +113,25 @@ def test_total_sums_the_active_heads_per_row_and_averages_rows() -> None:
     )
 
 
+def test_head_balance_sums_each_heads_mean_over_the_rows_that_read_it() -> None:
+    logits, batch = tiny_batch([Mode.ROTATE, Mode.INSERT, Mode.INSERT, Mode.PUSH])
+    rows = policy_loss(logits, batch)
+    heads = policy_loss(logits, batch, balance="head")
+    assert heads.losses.keys() == rows.losses.keys()
+    for name, value in rows.losses.items():  # the per-head means are the same; only the sum differs
+        assert heads.losses[name].item() == pytest.approx(value.item())
+    assert heads.total.item() == pytest.approx(sum(v.item() for v in rows.losses.values()), rel=1e-6)
+    d = logits.discrete
+    colour = (ce(d["color"][1], 1) + ce(d["color"][2], 1)) / 2  # read on 2 of 4 rows, weighs as 1
+    assert heads.losses["color"].item() == pytest.approx(colour, rel=1e-6)
+
+
+def test_an_unknown_loss_balance_is_refused() -> None:
+    logits, batch = tiny_batch([Mode.PUSH])
+    with pytest.raises(ValueError, match="loss balance must be one of"):
+        policy_loss(logits, batch, balance="batch")
+
+
 def test_accuracy_counts_argmax_hits_and_clicks_inside_the_mask() -> None:
     logits, batch = tiny_batch([Mode.ASSEMBLE, Mode.ASSEMBLE])
     click = torch.tensor([[[0.0, 5.0], [0.0, 0.0]], [[5.0, 0.0], [0.0, 0.0]]])  # inside, then outside

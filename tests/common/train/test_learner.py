@@ -77,6 +77,14 @@ def test_steps_train_and_versions_count_publications(tmp_path: Path, sample: Sam
     assert json.loads((tmp_path / PUBLISHED).read_text())["policy_version"] == 1
 
 
+def test_the_loss_balance_of_the_config_is_the_one_trained(tmp_path: Path, sample: Sampler) -> None:
+    config = train_preset("rc2-cpu", loss_balance="head")
+    core = LearnerCore(config, tmp_path, preset="rc2-cpu", device="cpu")
+    figures = core.step(sample(8, acted_by=0))
+    heads = sum(figures[f"loss/{h}"] for h in HEADS)  # "head": each head's mean, summed
+    assert figures["loss"] == pytest.approx(heads, rel=1e-5)
+
+
 def test_a_restart_resumes_and_never_publishes_a_version_again(tmp_path: Path, sample: Sampler) -> None:
     first = make("rc2-cpu", tmp_path, publish_every=1, checkpoint_every=2)
     seen = [first.publish()]
