@@ -19,10 +19,12 @@ import argparse
 from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 if TYPE_CHECKING:
     from common.wire.signing import Credentials
+
+T = TypeVar("T")
 
 DEFAULT_PRESET = "rc2-cpu"
 """The training preset (common/train/config.py) a service reads unless --preset says otherwise."""
@@ -132,6 +134,21 @@ def flag_of(config: Any, name: str) -> str:
     """The flag of field `name` of a config (class or instance)."""
     found = next(f for f in fields(config) if f.name == name)
     return str(found.metadata.get("flag", "--" + found.name.replace("_", "-")))
+
+
+def from_namespace(config: type[T], args: argparse.Namespace, **given: Any) -> T:
+    """A config of the parsed flags: each field not `given` takes its flag's value as it is.
+
+    A flag's value is at its name with underscores (`--dir`: `args.dir`), a bool field's at the
+    field's name (`--argmax` stores False at `args.sample`); `given` holds what needs more than that
+    (the shared parts, values checked or derived).
+    """
+    values = dict(given)
+    for f in fields(config):  # type: ignore[arg-type]
+        if f.name not in values:
+            dest = f.name if isinstance(f.default, bool) else flag_of(config, f.name)[2:].replace("-", "_")
+            values[f.name] = getattr(args, dest)
+    return config(**values)
 
 
 @dataclass(frozen=True, kw_only=True)

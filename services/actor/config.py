@@ -6,7 +6,7 @@ import argparse
 from dataclasses import dataclass
 from typing import ClassVar
 
-from services.config import DEFAULT_PRESET, BusConfig, ServiceConfig, key_chunk
+from services.config import DEFAULT_PRESET, BusConfig, ServiceConfig, from_namespace, key_chunk
 
 MIXTURES = ("step", "episode")
 """--mixture: one coin per action (the paper) or one per episode of each env."""
@@ -59,17 +59,4 @@ class ActorConfig:
         if not 0.0 <= alpha <= 1.0:
             raise InstructioNetError(f"--alpha must be in [0, 1], got {alpha}")
         key_chunk("--name", "actor", args.name)
-        return cls(
-            bus=BusConfig.from_args(args),
-            preset=args.preset,
-            envs=args.envs,
-            alpha=args.alpha,
-            mixture=args.mixture,
-            batch_size=args.batch_size,
-            max_pending=args.max_pending,
-            name=args.name,
-            seed=args.seed,
-            device=args.device,
-            threads=args.threads,
-            service=service,
-        )
+        return from_namespace(cls, args, bus=BusConfig.from_args(args), service=service)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
-from services.config import DEFAULT_PRESET, DEVICES, BusConfig, ServiceConfig, flag, key_chunk
+from services.config import DEFAULT_PRESET, DEVICES, BusConfig, ServiceConfig, flag, from_namespace, key_chunk
 
 if TYPE_CHECKING:
     from common.train.config import TrainConfig
@@ -64,20 +64,7 @@ class EvaluatorConfig:
         key_chunk("--name", "evaluator", args.name)
         bus = BusConfig.from_args(args)
         resolve_device(args.device)  # cuda without a device is an error before anything connects
-        return cls(
-            bus=bus,
-            folder=args.dir,
-            preset=args.preset,
-            episodes=args.episodes,
-            every=args.every,
-            dataset=args.dataset,
-            sample=args.sample,
-            labels=args.labels,
-            device=args.device,
-            threads=args.threads,
-            name=args.name,
-            service=service,
-        )
+        return from_namespace(cls, args, bus=bus, service=service)
 
     def train_config(self) -> TrainConfig:
         """The preset, on `dataset` where one is given."""

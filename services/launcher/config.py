@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from services.config import DEFAULT_PRESET, flag, run_name
+from services.config import DEFAULT_PRESET, flag, from_namespace, run_name
 from services.evaluator.config import EvaluatorConfig
 from services.learner.config import LearnerConfig
 from services.replay.config import ReplayConfig
@@ -63,21 +63,4 @@ class UpConfig:
     def from_args(cls, args: argparse.Namespace) -> UpConfig:
         """The config `instructionet up` was given (--out: runs/<run>); InstructioNetError for a bad --run."""
         name = run_name(args)
-        return cls(
-            preset=args.preset,
-            actors=args.actors,
-            out=args.out or Path("runs") / name,
-            run=name,
-            router_port=args.router_port,
-            metrics_base=args.metrics_base,
-            envs=args.envs,
-            alpha=args.alpha,
-            samples_per_insert=args.samples_per_insert,
-            min_size=args.min_size,
-            publish_every=args.publish_every,
-            eval_every=args.eval_every,
-            eval_episodes=args.eval_episodes,
-            device=args.device,
-            seed=args.seed,
-            learn=args.learn,
-        )
+        return from_namespace(cls, args, out=args.out or Path("runs") / name, run=name, extra={})

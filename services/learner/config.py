@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-from services.config import DEFAULT_PRESET, DEVICES, BusConfig, ServiceConfig, flag, key_chunk
+from services.config import DEFAULT_PRESET, DEVICES, BusConfig, ServiceConfig, flag, from_namespace, key_chunk
 
 LOG = "log.jsonl"
 """The learner's folder's log: one JSON line per publication (its learning curve)."""
@@ -51,15 +51,4 @@ class LearnerConfig:
         service = ServiceConfig.from_args(args)
         key_chunk("--name", "instance", args.name)
         train_preset(args.preset)  # an unknown preset is an error before anything connects
-        return cls(
-            bus=BusConfig.from_args(args),
-            folder=args.dir,
-            preset=args.preset,
-            device=args.device,
-            publish_every=args.publish_every,
-            checkpoint_every=args.checkpoint_every,
-            batch_size=args.batch_size,
-            name=args.name,
-            threads=args.threads,
-            service=service,
-        )
+        return from_namespace(cls, args, bus=BusConfig.from_args(args), service=service)

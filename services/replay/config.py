@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-from services.config import BusConfig, ServiceConfig, flag
+from services.config import BusConfig, ServiceConfig, flag, from_namespace
 
 MAX_SAMPLE = 4096
 """The most transitions one SampleRequest may ask for: a request is a promise of memory (the paper's
@@ -50,14 +50,4 @@ class ReplayConfig:
         service = ServiceConfig.from_args(args)
         if args.samples_per_insert is not None and not args.samples_per_insert > 0:
             raise InstructioNetError(f"--samples-per-insert must be > 0, got {args.samples_per_insert}")
-        return cls(
-            bus=BusConfig.from_args(args),
-            folder=args.dir,
-            capacity=args.capacity,
-            samples_per_insert=args.samples_per_insert,
-            min_size=args.min_size,
-            tolerance=args.tolerance,
-            max_sample=args.max_sample,
-            name=args.name,
-            service=service,
-        )
+        return from_namespace(cls, args, bus=BusConfig.from_args(args), service=service)
