@@ -89,6 +89,11 @@ class ConvexElement:
 
     def is_axis_box(self) -> bool:
         """True when the element is an axis-aligned box given by its 8 corners."""
+        return self._axis_box
+
+    @functools.cached_property
+    def _axis_box(self) -> bool:
+        # Asked for every turned copy and every sweep of the element: computed once.
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         if len(self.vertices) != 8:
             return False

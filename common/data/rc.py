@@ -88,8 +88,10 @@ def _try_attach(
         target = scene[target_id]
         frame = target.pose @ target.shape.snaps[target_snap].frame
         survivors = []
+        target_height = (target.bounds[0, 1] + target.bounds[1, 1]) / 2.0
         for pose in mating_poses(shape, new_snap, frame, np.eye(4)):
-            if cfg.place_on_top and world_bounds(shape, pose).mean(axis=0)[1] < target.bounds.mean(axis=0)[1]:
+            bounds = world_bounds(shape, pose)
+            if cfg.place_on_top and (bounds[0, 1] + bounds[1, 1]) / 2.0 < target_height:
                 continue
             # Insertion must be possible along the mating snap: the destination sweep is free.
             if scene.collision.slide_hit(shape, pose, new_snap) is None:

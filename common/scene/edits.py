@@ -6,6 +6,7 @@ EditResult, with the resulting pose) and leaves the scene untouched; the expert 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -156,10 +157,19 @@ def mating_poses(
     shape: BrickShape, snap: int, target_frame: np.ndarray, current: np.ndarray
 ) -> list[np.ndarray]:
     """The 4 poses putting a snap onto a world frame (k * 90 degree rolls), closest to current first."""
+    poses = list(target_frame @ _rolled_inverses(shape, snap))
+    # Closeness of orientation = trace(R_current^T R), the sum of the elementwise product; the stable
+    # sort keeps roll order on ties.
+    return sorted(poses, key=lambda p: -float((current[:3, :3] * p[:3, :3]).sum()))
+
+
+@functools.lru_cache(maxsize=65536)
+def _rolled_inverses(shape: BrickShape, snap: int) -> np.ndarray:
+    """(4, 4, 4): roll k about the snap's axis, then the inverse of the snap's frame, per k."""
     local_inv = inverse_rigid(shape.snaps[snap].frame)
-    poses = [target_frame @ transform(rot_y(k)) @ local_inv for k in range(4)]
-    # Closeness of orientation = trace(R_current^T R); stable sort keeps roll order on ties.
-    return sorted(poses, key=lambda p: -float(np.trace(current[:3, :3].T @ p[:3, :3])))
+    found = np.stack([transform(rot_y(k)) @ local_inv for k in range(4)])
+    found.flags.writeable = False  # shared by every caller
+    return found
 
 
 def pick_and_place(

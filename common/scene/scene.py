@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -31,10 +32,23 @@ class Instance:
 
 def world_bounds(shape: BrickShape, pose: np.ndarray) -> np.ndarray:
     """(2, 3) world bounding box of a shape at a pose."""
+    # Scene generation and the expert ask this thousands of times a scene, for few distinct turns.
+    return _turned_bounds(shape, (pose[:3, :3] + 0.0).tobytes()) + pose[:3, 3]
+
+
+@functools.lru_cache(maxsize=65536)
+def _turned_bounds(shape: BrickShape, rotation: bytes) -> np.ndarray:
+    """The bounding box of the shape's local box turned by a rotation (its 3x3 float64 bytes).
+
+    From the box's centre and half extents: the turned centre, plus and minus |R| times the half
+    extents, which are the extremes of the 8 turned corners for any rotation.
+    """
+    turn = np.frombuffer(rotation).reshape(3, 3)
     lo, hi = shape.bbox
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    world = corners @ pose[:3, :3].T + pose[:3, 3]
-    return np.stack([world.min(axis=0), world.max(axis=0)])
+    centre, half = turn @ ((lo + hi) / 2.0), np.abs(turn) @ ((hi - lo) / 2.0)
+    found = np.stack([centre - half, centre + half])
+    found.flags.writeable = False  # shared by every caller: world_bounds returns a sum, a new array
+    return found
 
 
 class Scene:

@@ -494,3 +494,22 @@ def test_translate_bad_snap_and_id() -> None:
     scene = tower()
     assert_fails(scene, lambda: edits.translate(scene, 0, 0, 0, 20.0), "no_instance")
     assert_fails(scene, lambda: edits.translate(scene, 2, -1, 0, 20.0), "bad_snap")
+
+
+def test_mating_poses_put_the_snap_on_the_frame_in_four_rolls_closest_first() -> None:
+    brick = shape_by_name("brick_2x4")
+    snap = int(np.flatnonzero(brick.snap_polarities == Polarity.ANTI_STUD)[0])
+    target = transform(rot_y(1), np.array([20.0, 24.0, -40.0]))
+    current = transform(rot_y(3))
+    poses = edits.mating_poses(brick, snap, target, current)
+    assert len(poses) == 4
+    local = brick.snaps[snap].frame
+    for pose in poses:  # the snap's frame lands on the target, rolled about its axis
+        placed = pose @ local
+        np.testing.assert_allclose(placed[:3, 3], target[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(placed[:3, 1], target[:3, 1], atol=1e-9)
+    rolls = {rotation_index(p[:3, :3]) for p in poses}
+    assert len(rolls) == 4
+    closeness = [float(np.trace(current[:3, :3].T @ p[:3, :3])) for p in poses]
+    assert closeness == sorted(closeness, reverse=True)
+    assert rotation_index(poses[0][:3, :3]) == rotation_index(current[:3, :3])

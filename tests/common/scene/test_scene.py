@@ -149,6 +149,20 @@ def test_world_bounds_of_turned_shapes() -> None:
     assert np.array_equal(world_bounds(BRICK, on_side), [[-40, -20, -24], [40, 20, 4]])
 
 
+def test_world_bounds_are_the_extremes_of_the_turned_corners_for_any_rotation() -> None:
+    rng = np.random.default_rng(0)
+    lo, hi = BRICK.bbox
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    for _ in range(20):
+        rotation, _ = np.linalg.qr(rng.normal(size=(3, 3)))  # not axis-aligned
+        pose = transform(rotation, rng.normal(size=3) * 100)
+        world = corners @ pose[:3, :3].T + pose[:3, 3]
+        found = world_bounds(BRICK, pose)
+        np.testing.assert_allclose(found, [world.min(axis=0), world.max(axis=0)], atol=1e-9)
+        found[0, 0] += 1.0  # each call gives a new array: the cached turned box is not touched
+        np.testing.assert_allclose(world_bounds(BRICK, pose)[0, 0], world.min(axis=0)[0], atol=1e-9)
+
+
 def test_scene_bounds_with_exclusion() -> None:
     scene = three()
     assert np.array_equal(scene.bounds(), [[-40, -24, -20], [220, 28, 20]])
