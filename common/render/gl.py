@@ -20,8 +20,15 @@ def load_pyrender() -> ModuleType:
     pyrender 0.1.45 still uses ``np.infty`` (removed in numpy 2) in bounds and shadow code, and PyOpenGL
     picks its platform at import time, so both are set up here before the first import. An explicit
     ``PYOPENGL_PLATFORM`` in the environment is respected.
+
+    Mesa's llvmpipe rasterises in the calling thread (``LP_NUM_THREADS=0``) unless the environment says
+    otherwise: a 128x128 frame gains nothing from rasteriser threads (`bench.render`: the same ms with
+    0, 1 or 2), while an actor process per core loses to their hand-offs (`bench.pipeline`'s
+    actor_alone_env_steps_per_s: 172 env steps/s with 0 against 152 with Mesa's default of one thread
+    per core, quiet 2-core machine). A GPU's own EGL ignores it.
     """
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     if not hasattr(np, "infty"):
         setattr(np, "infty", np.inf)  # noqa: B010 (np.infty is not in numpy 2's stubs)
     import pyrender

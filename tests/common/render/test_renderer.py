@@ -290,14 +290,27 @@ def test_render_package_sets_egl_and_the_numpy_shim_itself() -> None:
     code = (
         "import os, numpy as np\n"
         "assert 'PYOPENGL_PLATFORM' not in os.environ and not hasattr(np, 'infty')\n"
+        "assert 'LP_NUM_THREADS' not in os.environ\n"
         "from common.render.renderer import load_pyrender\n"
         "pyrender = load_pyrender()\n"
         "assert os.environ['PYOPENGL_PLATFORM'] == 'egl' and np.infty == np.inf\n"
+        "assert os.environ['LP_NUM_THREADS'] == '0'  # llvmpipe rasterises in the calling thread\n"
         "import trimesh\n"
         "mesh = pyrender.Mesh.from_trimesh(trimesh.creation.box())\n"
         "print(mesh.bounds.tolist())  # pyrender's bounds use np.infty\n"
     )
-    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    env = {k: v for k, v in os.environ.items() if k not in ("PYOPENGL_PLATFORM", "LP_NUM_THREADS")}
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, check=True, timeout=120)
+
+
+def test_a_chosen_rasteriser_thread_count_is_kept() -> None:
+    code = (
+        "import os\n"
+        "from common.render.renderer import load_pyrender\n"
+        "load_pyrender()\n"
+        "assert os.environ['LP_NUM_THREADS'] == '2'\n"
+    )
+    env = {**os.environ, "LP_NUM_THREADS": "2"}
     subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, check=True, timeout=120)
 
 
