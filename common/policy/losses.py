@@ -95,6 +95,7 @@ def policy_loss(
     cursor: CursorLoss = CursorLoss.SUMMED,
     cursor_dropout: float = 0.0,
     balance: str = "row",
+    mode_weight: float = 1.0,
 ) -> LossOutput:
     """Losses of the network's logits against the batch's expert labels.
 
@@ -106,7 +107,8 @@ def policy_loss(
     `balance` "row" (the paper's): per row, the sum of its active heads' losses, averaged over all
     rows, so a head read on a tenth of the rows (colour, on RC-2) weighs a tenth of the mode.
     "head": the sum over heads of each head's mean over the rows that read it, so every head read in
-    the batch weighs the same as the mode.
+    the batch weighs the same as the mode. `mode_weight` multiplies the mode's term in either (1: the
+    paper's), to give back to the mode what "head" gives the heads read on few rows.
 
     Raises:
         ValueError: cursor dropout with a cursor loss other than the summed probability, or an unknown
@@ -147,7 +149,8 @@ def policy_loss(
         count = int(gate.sum())
         masked = torch.where(gate, per_row[name], torch.zeros_like(per_row[name]))
         losses[name] = masked.sum() / max(count, 1)
-        total = total + (losses[name] if balance == "head" else masked.sum() / rows)
+        term = losses[name] if balance == "head" else masked.sum() / rows
+        total = total + (mode_weight * term if name == "mode" else term)
         counts[name] = count
         if count:
             accuracy[name] = float(hits[name][gate].float().mean())
@@ -155,8 +158,12 @@ def policy_loss(
 
 
 def compute_loss(
-    model: InstructioNet, batch: PolicyBatch, cursor_dropout: float = 0.0, balance: str = "row"
+    model: InstructioNet,
+    batch: PolicyBatch,
+    cursor_dropout: float = 0.0,
+    balance: str = "row",
+    mode_weight: float = 1.0,
 ) -> LossOutput:
     """Teacher-forced forward pass and `policy_loss` with the model's configured cursor loss."""
     logits = model(batch.obs, batch.expert)
-    return policy_loss(logits, batch, model.config.cursor_loss, cursor_dropout, balance)
+    return policy_loss(logits, batch, model.config.cursor_loss, cursor_dropout, balance, mode_weight)

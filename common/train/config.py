@@ -44,6 +44,7 @@ class TrainConfig:
         loss_balance: how the loss weighs the heads: "row" (the paper's: per row, the sum of its
             heads' losses, averaged over rows) or "head" (each head's mean over the rows that read
             it, summed: a head read on few rows weighs as much as the mode); `policy_loss`.
+        mode_weight: the mode's term in the loss is multiplied by this (1: the paper's).
         eval_sample: held-out evaluation samples every head (the paper), else takes the argmax.
         heldout_states: expert states of test scenes the held-out probe holds (0: no probe); its
             per-head accuracies are logged every epoch (the Trainer) or publication (the learner).
@@ -72,6 +73,7 @@ class TrainConfig:
     truncate_unchanged: int | None = None
     cursor_dropout: float = 0.0
     loss_balance: str = "row"
+    mode_weight: float = 1.0
     eval_sample: bool = True
     heldout_states: int = 256
 
@@ -102,6 +104,8 @@ class TrainConfig:
             raise TrainConfigError(f"cursor_dropout must be in [0, 1), got {self.cursor_dropout}")
         if self.loss_balance not in LOSS_BALANCES:
             raise TrainConfigError(f"loss_balance must be one of {LOSS_BALANCES}, got {self.loss_balance!r}")
+        if not self.mode_weight > 0:
+            raise TrainConfigError(f"mode_weight must be > 0, got {self.mode_weight}")
         cursor_loss = str(self.policy_overrides.get("cursor_loss", "summed"))
         if self.cursor_dropout and cursor_loss != "summed":
             raise TrainConfigError(

@@ -234,7 +234,13 @@ class LearnerCore:
             group["lr"] = lr
         self.model.train()
         with autocast(self.device):
-            out = compute_loss(self.model, policy_batch, self.config.cursor_dropout, self.config.loss_balance)
+            out = compute_loss(
+                self.model,
+                policy_batch,
+                self.config.cursor_dropout,
+                self.config.loss_balance,
+                self.config.mode_weight,
+            )
         self.optimizer.zero_grad(set_to_none=True)
         out.total.backward()
         norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)

@@ -126,6 +126,16 @@ def test_head_balance_sums_each_heads_mean_over_the_rows_that_read_it() -> None:
     assert heads.losses["color"].item() == pytest.approx(colour, rel=1e-6)
 
 
+@pytest.mark.parametrize("balance", ["row", "head"])
+def test_the_mode_weight_multiplies_the_mode_term_alone(balance: str) -> None:
+    logits, batch = tiny_batch([Mode.ROTATE, Mode.INSERT, Mode.PUSH])
+    plain = policy_loss(logits, batch, balance=balance)
+    weighted = policy_loss(logits, batch, balance=balance, mode_weight=3.0)
+    mode = plain.losses["mode"].item()  # mode is read on every row: its term is its mean in both
+    assert weighted.total.item() == pytest.approx(plain.total.item() + 2.0 * mode, rel=1e-6)
+    assert weighted.losses["mode"].item() == pytest.approx(mode)
+
+
 def test_an_unknown_loss_balance_is_refused() -> None:
     logits, batch = tiny_batch([Mode.PUSH])
     with pytest.raises(ValueError, match="loss balance must be one of"):

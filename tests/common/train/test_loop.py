@@ -205,6 +205,7 @@ def test_protocol_settings_out_of_range_are_named() -> None:
         ("truncate_unchanged", 0, "truncate_unchanged must be >= 1"),
         ("cursor_dropout", 1.0, r"cursor_dropout must be in \[0, 1\)"),
         ("loss_balance", "batch", "loss_balance must be one of"),
+        ("mode_weight", 0.0, "mode_weight must be > 0"),
     ):
         with pytest.raises(TrainConfigError, match=message):
             train_preset("rc2-cpu", **{field: value})
