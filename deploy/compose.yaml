@@ -2,7 +2,9 @@
 # docker compose"). Every service runs the same image, whose entrypoint is `instructionet`; they reach
 # each other through the router by its service name, on compose's own bridge network.
 #   instructionet keys deploy/keys learner replay evaluator actor     (once: the signing keys)
-#   scripts/docker_wheels.sh && docker compose -f deploy/compose.yaml up --build --scale actor=4
+#   docker compose -f deploy/compose.yaml up --build --scale actor=4
+# The build installs the dependencies from the package index, or offline from wheels that
+# scripts/docker_wheels.sh prepared in deploy/wheels (deploy/README.md).
 # Knobs (environment or deploy/.env), defaults in the commands below: INET_IMAGE, INET_BASE_IMAGE,
 # INET_PRESET, INET_RUN, INET_REPLAY_CAPACITY, INET_SAMPLES_PER_INSERT (the preset's rate: rc2-cpu 8),
 # INET_REPLAY_MIN_SIZE, INET_REPLAY_TOLERANCE, INET_LEARNER_DEVICE, INET_PUBLISH_EVERY,
@@ -14,7 +16,8 @@ x-service: &service
   image: ${INET_IMAGE:-instructionet:latest}
   # Every service names the same build, so `up --build` works whichever service compose builds first.
   build:
-    context: .
+    context: ..
+    dockerfile: deploy/Dockerfile
     args:
       BASE_IMAGE: ${INET_BASE_IMAGE:-python:3.11-slim-bookworm}
   restart: on-failure

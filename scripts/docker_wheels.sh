@@ -1,11 +1,10 @@
 #!/usr/bin/env bash
-# Wheels for the image, made on the host, so that the image build needs no package index (pip inside a
-# container could not verify the index's TLS here; stack-notes section 9):
+# Wheels for the image, made on the host, for an image build without a package index (offline, CI: pip
+# inside a container could not verify the index's TLS here; stack-notes section 9). Without them the
+# Dockerfile installs from the index.
 #   OUT/deps/     every dependency of pyproject.toml, torch first from the same source as the Makefile's
 #                 (this machine's pip config, plus TORCH_PIP_ARGS), cached by the hash of pyproject.toml
-#   OUT/app/      this checkout's instructionet wheel, unpacked (rebuilt every time: it is small)
-# The Dockerfile installs the wheels with `pip install --no-index` and puts app/ on PYTHONPATH, so that a
-# source change rebuilds one layer only.
+# The Dockerfile installs OUT/deps with `pip install --no-index` when it finds wheels there.
 #   usage: scripts/docker_wheels.sh [OUT]      (default deploy/wheels)
 #   PIP                 the pip to use (default .venv/bin/pip)
 #   TORCH_PIP_ARGS      extra pip arguments for torch only, as in the Makefile (a CUDA image: options
@@ -41,12 +40,8 @@ if [[ ! -f "$cached/.complete" ]]; then
     touch "$cached/.complete"
 fi
 
-rm -rf "$OUT/deps" "$OUT/app"
-mkdir -p "$OUT/deps" "$OUT/app"
+rm -rf "$OUT/deps" "$OUT/app"  # app/: what older versions of this script made
+mkdir -p "$OUT/deps"
 # Hard links where the cache is on the same file system (no copy of ~700 MB), else a copy.
 cp -l "$cached"/*.whl "$OUT/deps/" 2>/dev/null || cp "$cached"/*.whl "$OUT/deps/"
-project="$(mktemp -d)"
-trap 'rm -rf "$project"' EXIT
-"$PIP" wheel --quiet --no-deps -w "$project" .
-"${PIP%/pip}/python" -m zipfile -e "$project"/instructionet-*.whl "$OUT/app"
-say "$(ls "$OUT/deps" | wc -l) dependency wheels ($(du -sh "$OUT/deps" | cut -f1)) and $(basename "$project"/*.whl) in $OUT"
+say "$(ls "$OUT/deps" | wc -l) dependency wheels ($(du -sh "$OUT/deps" | cut -f1)) in $OUT/deps"

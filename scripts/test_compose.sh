@@ -30,9 +30,11 @@ flock -w 900 9 || { say "another test-compose holds $INET_DOCKER_CACHE/lock"; ex
 work="$(mktemp -d /tmp/inet-compose.XXXXXX)"
 export DOCKER_HOST="unix://$work/docker.sock"
 dockerd_pid=""
+helpers=()  # background processes of the checks after the compose run (the local index, a router, a box)
 cleanup() {
     local status=$?
     trap - EXIT INT TERM
+    [[ ${#helpers[@]} -gt 0 ]] && kill "${helpers[@]}" 2>/dev/null || true
     if [[ -n "$dockerd_pid" ]] && kill -0 "$dockerd_pid" 2>/dev/null; then
         # compose_check runs `down` itself; this one is for a failure before or around it.
         docker-compose -p "$PROJECT" -f deploy/compose.yaml -f deploy/compose.host.yaml \
@@ -80,11 +82,60 @@ base="$(scripts/docker_base.sh | tail -1)"
 PIP="${PYTHON%/python}/pip" scripts/docker_wheels.sh deploy/wheels 2> >(grep -v '^WARNING: Location' >&2)
 say "docker build $IMAGE from $base"
 # The dependency stage gets a tag of its own, so that the prune below keeps it as the next run's cache.
-docker build -q --network host --build-arg "BASE_IMAGE=$base" --target venv -t "$IMAGE-venv" deploy/ >/dev/null
-docker build -q --network host --build-arg "BASE_IMAGE=$base" -t "$IMAGE" deploy/ >/dev/null
+docker build -q --network host --build-arg "BASE_IMAGE=$base" --target venv -t "$IMAGE-venv" \
+    -f deploy/Dockerfile . >/dev/null
+docker build -q --network host --build-arg "BASE_IMAGE=$base" -t "$IMAGE" -f deploy/Dockerfile . >/dev/null
 # The previous run's image, now untagged, goes (with vfs every layer is a full copy).
 docker image prune -f >/dev/null
 say "image ready ($((SECONDS - started)) s)"
 
 "$PYTHON" -m tests.deploy.compose_check --image "$IMAGE" --work "$work" --project "$PROJECT"
+say "compose run passed ($((SECONDS - started)) s)"
+
+# The index route: the same Dockerfile with no wheels in its context installs pyproject.toml's pins
+# from a package index. CI has no index it can reach from a build, so a local one stands in: the
+# prepared wheels served over HTTP on 127.0.0.1 (pip's find-links), reached through pip's own settings.
+index_port="$("$PYTHON" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+# Helpers get no copy of the lock's descriptor (9>&-): one left behind would hold the next run's flock.
+"$PYTHON" -m http.server "$index_port" --bind 127.0.0.1 --directory deploy/wheels/deps >"$work/index.log" 2>&1 9>&- &
+index_pid=$!
+helpers+=("$index_pid")
+for _ in $(seq 50); do (exec 3<>"/dev/tcp/127.0.0.1/$index_port") 2>/dev/null && break; sleep 0.1; done
+links="http://127.0.0.1:$index_port/"
+docker build -q --network host --build-arg "BASE_IMAGE=$base" --build-arg WHEELS=deploy/no-wheels \
+    --build-arg "TORCH_PIP_ARGS=--find-links $links" --build-arg PIP_NO_INDEX=1 --build-arg "PIP_FIND_LINKS=$links" \
+    -t "$IMAGE-index" -f deploy/Dockerfile . >/dev/null
+kill "$index_pid"
+version="$(docker run --rm "$IMAGE-index" --version)"
+docker run --rm --entrypoint python3 "$IMAGE-index" -c 'import torch, zenoh, fcl, pyrender; assert "+cpu" in torch.__version__, torch.__version__'
+docker rmi -f "$IMAGE-index" >/dev/null
+say "the image from an index (no wheels prepared) builds and runs: $version ($((SECONDS - started)) s)"
+
+# An actor box without Docker: the project's wheel and scripts/actor_box.sh join a router (offline here:
+# the prepared wheels stand in for the index).
+"${PYTHON%/python}/pip" wheel --quiet --no-deps -w "$work/dist" .
+router_port="$("$PYTHON" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+metrics_port="$("$PYTHON" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+"$PYTHON" -m cli router --listen "tcp/127.0.0.1:$router_port" >"$work/box-router.log" 2>&1 9>&- &
+router_pid=$!
+helpers+=("$router_pid")
+INET_VENV="$work/box" PIP_ARGS="--no-index --find-links deploy/wheels/deps" TORCH_PIP_ARGS="" \
+    scripts/actor_box.sh "$work"/dist/instructionet-*.whl "tcp/127.0.0.1:$router_port" --preset rc2-cpu \
+    --envs 1 --metrics-port "$metrics_port" --status-every 2 >"$work/box.log" 2>&1 9>&- &
+box_pid=$!
+helpers+=("$box_pid")
+steps=0
+for _ in $(seq 600); do  # installing torch and the rest from local wheels takes a minute or two
+    # Nothing listens until the box has installed and started: curl fails until then.
+    steps="$(curl -s "http://127.0.0.1:$metrics_port/metrics" | awk '/^inet_actor_env_steps_total/ {print int($2)}' || true)"
+    [[ "${steps:-0}" -gt 0 ]] && break
+    kill -0 "$box_pid" 2>/dev/null || break
+    sleep 0.5
+done
+kill "$box_pid" "$router_pid" 2>/dev/null || true
+wait "$box_pid" "$router_pid" 2>/dev/null || true
+if [[ "${steps:-0}" -le 0 ]]; then
+    say "the actor box took no env steps; its log:"; tail -20 "$work/box.log" >&2; exit 1
+fi
+say "an actor box from the wheel joined the router and stepped ($steps env steps)"
 say "passed in $((SECONDS - started)) s"

@@ -1,6 +1,6 @@
-# The learner: one GPU (nvidia.com/gpu, the NVIDIA device plugin), the CUDA image (deploy/Dockerfile with
-# WHEELS=wheels-cuda), its checkpoint on a persistent volume so that a restart resumes with monotonic
-# versions. Recreate: two learners must never share the checkpoint.
+# The learner: one GPU (nvidia.com/gpu, the NVIDIA device plugin), the CUDA image (deploy/Dockerfile
+# with TORCH_PIP_ARGS= or WHEELS=deploy/wheels-cuda), its checkpoint on a persistent volume so that a
+# restart resumes with monotonic versions. Recreate: two learners must never share the checkpoint.
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:

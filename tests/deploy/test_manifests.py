@@ -296,5 +296,5 @@ def test_k8s_images_are_the_images_compose_builds() -> None:
     assert f"{IMAGE}:latest" in ours
     for _, container in _workloads():
         image = container["image"]
-        # The CUDA variant is the same Dockerfile with WHEELS=wheels-cuda (deploy/README.md).
+        # The CUDA variant is the same Dockerfile with torch's CUDA build (deploy/README.md).
         assert image in ours or image == f"{IMAGE}:cuda", image
