@@ -232,14 +232,16 @@ class Run:
             niceness=ACTOR_NICENESS,
         )
         wait_for(lambda: all(s.answers() for s in self.services.values()), START_TIMEOUT, "/metrics", self)
+        # Two publications before any attack: the learner has built its held-out probe, run it and
+        # taken its first steps, so what it allocates for them is not counted as an attack's growth.
         wait_for(
             lambda: (
                 self.actor.value("inet_actor_batches_total", result="acked") >= 1
-                and self.learner.value("inet_learner_train_steps_total") >= 1
+                and self.learner.value("inet_learner_policy_version") >= 2
                 and self.actor.value("inet_actor_policy_version") >= 1
             ),
             START_TIMEOUT,
-            "acked batches, a train step and weights at the actor",
+            "acked batches, two publications and weights at the actor",
             self,
         )
 
