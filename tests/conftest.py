@@ -16,7 +16,7 @@ import os
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -27,6 +27,20 @@ if TYPE_CHECKING:
     from common.wire.messages import SampleBatch, TransitionBatch
 
 REQUIRE_EGL_ENV = "INSTRUCTIONET_REQUIRE_EGL"
+
+
+@pytest.fixture
+def one_torch_thread() -> Iterator[None]:
+    """One torch thread, restored after the test (modules that time or run the tiny models ask for it).
+
+    On the shared 2-core machine more threads only make the tiny models slower (up to 10x on busy cores).
+    """
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import replace
 
 import pytest
@@ -19,12 +18,7 @@ MODES = [Mode.ASSEMBLE, Mode.DISASSEMBLE, Mode.INSERT, Mode.ROTATE]
 """Both decoders (ASSEMBLE), the click decoder alone, neither, and a cursor mode with a rotation."""
 
 
-@pytest.fixture(autouse=True)
-def one_thread() -> Iterator[None]:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def batch(size: int = 128) -> PolicyBatch:

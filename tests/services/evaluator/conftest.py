@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import replace
 
 import pytest
@@ -18,15 +18,8 @@ LEARNER = "learner-test"
 
 
 @pytest.fixture(autouse=True)
-def one_thread() -> Iterator[None]:
-    """Inference on one torch thread, as the evaluator runs by default (restored after each test).
-
-    On busy shared cores torch's default two threads were measured 10x slower for this tiny model.
-    """
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+def _one_thread(one_torch_thread: None) -> None:
+    """Every test here on one torch thread, as the service runs by default."""
 
 
 @pytest.fixture(scope="session")
