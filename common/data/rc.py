@@ -90,9 +90,10 @@ def _try_attach(
         survivors = []
         target_height = (target.bounds[0, 1] + target.bounds[1, 1]) / 2.0
         for pose in mating_poses(shape, new_snap, frame, np.eye(4)):
-            bounds = world_bounds(shape, pose)
-            if cfg.place_on_top and (bounds[0, 1] + bounds[1, 1]) / 2.0 < target_height:
-                continue
+            if cfg.place_on_top:
+                bounds = world_bounds(shape, pose)
+                if (bounds[0, 1] + bounds[1, 1]) / 2.0 < target_height:
+                    continue
             # Insertion must be possible along the mating snap: the destination sweep is free.
             if scene.collision.slide_hit(shape, pose, new_snap) is None:
                 survivors.append(pose)

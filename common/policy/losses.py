@@ -148,8 +148,9 @@ def policy_loss(
         gate = active[:, index]
         count = int(gate.sum())
         masked = torch.where(gate, per_row[name], torch.zeros_like(per_row[name]))
-        losses[name] = masked.sum() / max(count, 1)
-        term = losses[name] if balance == "head" else masked.sum() / rows
+        summed = masked.sum()
+        losses[name] = summed / max(count, 1)
+        term = losses[name] if balance == "head" else summed / rows
         total = total + (mode_weight * term if name == "mode" else term)
         counts[name] = count
         if count:
