@@ -251,7 +251,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.compile and device.type != "cuda":
         print("error: --compile measures the GPU figures; use it with --device cuda", file=sys.stderr)
         raise SystemExit(2)
-    pinned = pin_cores(args.cores)
+    # N threads pinned to fewer than N cores spin against each other (tiny_act_ms 22 -> 1480 ms with
+    # 2 threads on 1 core): pin at least as many cores as threads.
+    pinned = pin_cores(max(args.cores, args.threads) if args.cores > 0 else 0)
     torch.set_num_threads(args.threads)
     print(f"learner: {pinned}, torch {torch.__version__}, {torch.get_num_threads()} threads")
     quick = args.quick

@@ -54,6 +54,11 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help=f"torch CPU threads (default {_D.threads}: more oversubscribe shared cores; raise it on a box "
         "of its own)",
     )
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="compile the training forward with torch.compile (off by default; docs/gpu.md)",
+    )
     p.set_defaults(func=_learner)
 
 

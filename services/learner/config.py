@@ -27,6 +27,7 @@ class LearnerConfig:
         batch_size: transitions per step (None: the preset's).
         name: this instance's name.
         threads: torch CPU threads (more oversubscribe shared cores; raise it on a box of its own).
+        compile: compile the training forward with `torch.compile` (`LearnerCore`'s flag, docs/gpu.md).
         service: status lines and /metrics.
     """
 
@@ -41,6 +42,7 @@ class LearnerConfig:
     batch_size: int | None = None
     name: str = "learner"
     threads: int = 1
+    compile: bool = False
     service: ServiceConfig = ServiceConfig(metrics_port=9103)
 
     @classmethod

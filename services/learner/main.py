@@ -34,6 +34,7 @@ def run(config: LearnerConfig) -> None:
         publish_every=config.publish_every,
         checkpoint_every=config.checkpoint_every,
         name=name,
+        compile=config.compile,
     )
     metrics = LearnerMetrics()
     with Host(config.bus, config.service, metrics.registry) as host:

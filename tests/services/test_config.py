@@ -219,6 +219,7 @@ SAMPLES: list[Any] = [
         checkpoint_every=2,
         batch_size=4,
         threads=3,
+        compile=True,
         service=ServiceConfig(metrics_port=9999),
     ),
     EvaluatorConfig(bus=BUS, folder=Path("e")),
