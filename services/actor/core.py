@@ -87,7 +87,8 @@ class ActorCore:
             self.steps += 1
             self.episodes += step.last
             if len(self._buffer) == self.batch_size:
-                batches.append(self.outbox.add(self._buffer, now))
+                batch = self.outbox.add(self._buffer, now)
+                batches += [] if batch is None else [batch]
                 self._buffer = []
         return Tick(steps, batches)
 

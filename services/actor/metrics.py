@@ -12,7 +12,7 @@ class ActorMetrics:
     """What an actor exports, in its own registry.
 
     Labels are bounded: `result` of batches is "sent", "resent" or "acked"; `reason` takes the codec's
-    rejection reasons.
+    rejection reasons; `field` of dropped rows, the Transition fields `check_rows` names.
     """
 
     def __init__(self, registry: CollectorRegistry | None = None) -> None:
@@ -41,3 +41,9 @@ class ActorMetrics:
         self.policy_version = Gauge("inet_actor_policy_version", "Version of the weights acting", registry=r)
         self.weights_loaded = Counter("inet_actor_weights_loaded", "Weight versions swapped in", registry=r)
         self.rejected = Counter("inet_actor_rejected", "Messages refused, by reason", ["reason"], registry=r)
+        self.dropped_rows = Counter(
+            "inet_actor_dropped_rows",
+            "Rows left out of batches because the replay would refuse them, by Transition field",
+            ["field"],
+            registry=r,
+        )

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import logging
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from common.errors import BadRowError
 from common.rollout.episode import Step
 from common.train.transitions import batch_from_steps
 from common.wire.messages import Ack, TransitionBatch
+from common.wire.validate import check_rows
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -56,6 +62,8 @@ class Outbox:
         self.next_seq = 0
         self.acked = 0
         self.resends = 0
+        self.dropped: Counter[str] = Counter()
+        """Rows left out of batches because the replay would refuse them, by field (`check_rows`)."""
         self._pending: dict[int, _Pending] = {}
 
     def __len__(self) -> int:
@@ -67,12 +75,40 @@ class Outbox:
         """Whether the actor should wait for acknowledgements before making more."""
         return len(self._pending) >= self.max_pending
 
-    def add(self, steps: Sequence[Step], now: float) -> TransitionBatch:
-        """Number the steps as the next batch, keep it until acknowledged, and return it to send."""
-        batch = batch_from_steps(self.actor_run_id, self.next_seq, steps)
+    def add(self, steps: Sequence[Step], now: float) -> TransitionBatch | None:
+        """Number the steps as the next batch, keep it until acknowledged, and return it to send.
+
+        A row that cannot be trained on (`check_rows`, the replay's own check) is left out, logged and
+        counted in `dropped`: the replay refuses a whole batch for one such row and never acknowledges
+        it, so a batch that kept it would be resent forever, and `max_pending` of them would stop the
+        actor. None when no row is left.
+        """
+        batch = self._trainable(batch_from_steps(self.actor_run_id, self.next_seq, steps))
+        if batch is None:
+            return None
         self._pending[self.next_seq] = _Pending(batch, now + self.resend_after, self.resend_after, 1)
         self.next_seq += 1
         return batch
+
+    def _trainable(self, batch: TransitionBatch) -> TransitionBatch | None:
+        rows = list(batch.transitions)
+        while rows:
+            try:
+                check_rows(rows, batch.instructions)
+                break
+            except BadRowError as exc:
+                self.dropped[exc.field] += 1
+                # The first of each field at error, the rest at debug: one fault can hit every step.
+                level = logging.ERROR if self.dropped[exc.field] == 1 else logging.DEBUG
+                log.log(level, "left out of batch %d, the replay would refuse it: %s", self.next_seq, exc)
+                del rows[exc.row]
+        if not rows:
+            return None
+        if len(rows) == len(batch.transitions):
+            return batch
+        used = {(t.episode_id, t.instruction) for t in rows}
+        images = tuple(i for i in batch.instructions if (i.episode_id, i.digest) in used)
+        return TransitionBatch(batch.actor_run_id, batch.seq, tuple(rows), images)
 
     def ack(self, ack: Ack) -> bool:
         """Forget an acknowledged batch; False for an ack of another actor run or an unknown seq."""

@@ -69,6 +69,8 @@ class ActorService:
         self._weights_lock = threading.Lock()
         self._blocked_since: float | None = None
         self._last_wait_log = 0.0
+        self._dropped: dict[str, int] = {}
+        """The outbox's dropped-row counts already exported."""
         actor = core.outbox.actor_run_id
         self._handles: list[Handle] = [
             bus.subscribe(topics.acks(run, actor), self._on_ack),
@@ -158,6 +160,9 @@ class ActorService:
                 m.early_terminations.inc(step.gave_up)
         m.pending.set(len(self.core.outbox))
         m.policy_version.set(self.core.policy_version)
+        for field, total in self.core.outbox.dropped.items():
+            m.dropped_rows.labels(field).inc(total - self._dropped.get(field, 0))
+            self._dropped[field] = total
 
     def run_until(self, stop: threading.Event) -> None:
         """Step until `stop` is set; while blocked, sleep `wait` seconds between looks."""

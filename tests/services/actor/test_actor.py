@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -12,6 +14,7 @@ from common.policy.network import InstructioNet
 from common.policy.weights import to_weights
 from common.rollout.pool import EnvPool
 from common.wire.messages import Ack
+from common.wire.validate import check_rows
 from services.actor.core import ActorCore
 from services.actor.outbox import Outbox
 from tests.fakes import FakeRenderer
@@ -53,6 +56,21 @@ def test_a_full_outbox_stops_stepping_and_loses_nothing() -> None:
     assert [b.seq for b in sent] == [0, 1] and core.steps == 2 and outbox.full
     outbox.ack(Ack("actor-1", 0, 1, False))
     assert [b.seq for b in core.tick(now=0.0).batches] == [2]
+
+
+def test_a_row_the_replay_would_refuse_is_left_out_counted_and_the_rest_sent() -> None:
+    core = ActorCore(_pool(1), Outbox("a"), alpha=1.0, batch_size=10**6)
+    steps = [core.tick(now=0.0).steps[0] for _ in range(4)]
+    label = steps[1].expert
+    assert label is not None
+    bad = replace(steps[1], expert=replace(label, action={**label.action, "color": 999}))
+    outbox = Outbox("b")
+    batch = outbox.add([steps[0], bad, *steps[2:]], 0.0)
+    assert batch is not None and [t.index for t in batch.transitions] == [steps[i].index for i in (0, 2, 3)]
+    check_rows(batch.transitions, batch.instructions)  # what the replay checks: it would take this one
+    assert outbox.dropped == {"color": 1} and len(outbox) == 1 and outbox.next_seq == 1
+    assert outbox.add([bad], 0.0) is None  # nothing left: nothing numbered, kept or resent
+    assert outbox.dropped == {"color": 2} and len(outbox) == 1 and outbox.next_seq == 1
 
 
 def test_the_expert_acts_until_weights_come_then_newer_ones_are_swapped_in() -> None:
