@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterator, Mapping
 from types import TracebackType
 from typing import TYPE_CHECKING, Protocol, TypeVar
 
-from services.signals import stop_on_signals
+from services.signals import close_within, stop_on_signals
 
 if TYPE_CHECKING:
     import prometheus_client
@@ -241,4 +241,4 @@ class Host:
             for thing in reversed(self._closing):
                 thing.close()
         finally:
-            self.bus.close()
+            close_within(self.bus.close, "the bus session")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
@@ -22,3 +23,32 @@ def stop_on_signals() -> tuple[threading.Event, Callable[[], None]]:
             signal.signal(sig, handler)
 
     return stop, restore
+
+
+CLOSE_SECONDS = 10.0
+"""How long a process waits for its zenoh session to close before it exits without it."""
+
+
+def close_within(close: Callable[[], None], what: str, seconds: float = CLOSE_SECONDS) -> bool:
+    """Call `close` in a daemon thread and wait at most `seconds`; False (said on stderr) if it hung.
+
+    A zenoh session's close waits for its links, and once hung for minutes on a loaded machine after
+    SIGTERM; a stopping process must not. What `close` raised within the time is raised here.
+    """
+    raised: list[BaseException] = []
+
+    def _close() -> None:
+        try:
+            close()
+        except BaseException as exc:  # handed to the caller below
+            raised.append(exc)
+
+    thread = threading.Thread(target=_close, name=f"close-{what}", daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        print(f"warning: {what} did not close within {seconds:g} s; exiting without it", file=sys.stderr)
+        return False
+    if raised:
+        raise raised[0]
+    return True

@@ -10,7 +10,7 @@ import zenoh
 
 from common.wire.zenoh_bus import zenoh_config
 from services.router.config import DEFAULT_LISTEN, RouterConfig, RouterError
-from services.signals import stop_on_signals
+from services.signals import close_within, stop_on_signals
 
 __all__ = ["DEFAULT_LISTEN", "RouterConfig", "RouterError", "router_config", "run"]
 
@@ -47,5 +47,5 @@ def run(config: RouterConfig, ready: threading.Event | None = None) -> None:
         stop.wait()
     finally:
         restore_signals()
-        session.close()
+        close_within(session.close, "the router's session")
         print("router stopped", flush=True)

@@ -1,11 +1,15 @@
-"""Service processes stop on SIGINT and SIGTERM by an event, and put the old handlers back."""
+"""Service processes stop on a signal's event, restore the old handlers, and bound a session's close."""
 
 from __future__ import annotations
 
 import os
 import signal
+import threading
+import time
 
-from services.signals import stop_on_signals
+import pytest
+
+from services.signals import close_within, stop_on_signals
 
 
 def test_a_signal_sets_the_event_and_restore_puts_the_old_handlers_back() -> None:
@@ -18,3 +22,23 @@ def test_a_signal_sets_the_event_and_restore_puts_the_old_handlers_back() -> Non
     finally:
         restore()
     assert {sig: signal.getsignal(sig) for sig in before} == before
+
+
+def test_a_close_that_hangs_is_left_behind_after_its_time(capsys: pytest.CaptureFixture[str]) -> None:
+    release = threading.Event()
+    start = time.monotonic()
+    assert not close_within(release.wait, "the test session", seconds=0.2)
+    assert time.monotonic() - start < 2.0
+    assert "the test session did not close within 0.2 s" in capsys.readouterr().err
+    release.set()
+
+
+def test_a_close_in_time_returns_true_and_what_it_raised_is_raised() -> None:
+    closed: list[bool] = []
+    assert close_within(lambda: closed.append(True), "a session", seconds=5.0) and closed
+
+    def broken() -> None:
+        raise RuntimeError("link reset")
+
+    with pytest.raises(RuntimeError, match="link reset"):
+        close_within(broken, "a session", seconds=5.0)
