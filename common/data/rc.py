@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,25 +54,31 @@ class RCConfig:
             raise ValueError(f"invalid RCConfig: {exc}") from exc
 
 
+@functools.lru_cache(maxsize=4096)
+def _snaps_of(shape: BrickShape, polarity: int) -> tuple[int, ...]:
+    """The shape's snaps of one polarity (cached: every attachment try of every scene asks)."""
+    return tuple(np.flatnonzero(shape.snap_polarities == polarity).tolist())
+
+
 def _free_snaps(scene: Scene, polarity: int) -> list[tuple[int, int]]:
-    out = []
-    for inst in scene.instances():
-        connected = scene.connections.edges_of(inst.id)
-        for snap in np.flatnonzero(inst.shape.snap_polarities == polarity).tolist():
-            if snap not in connected:
-                out.append((inst.id, snap))
-    return out
+    mated = scene.connections.is_connected
+    return [
+        (inst.id, snap)
+        for inst in scene.instances()
+        for snap in _snaps_of(inst.shape, polarity)
+        if not mated(inst.id, snap)
+    ]
 
 
 def _try_attach(
     scene: Scene, shape: BrickShape, cfg: RCConfig, rng: np.random.Generator
 ) -> np.ndarray | None:
     """A random valid pose attaching shape to the scene, or None after cfg.tries_per_shape pairs."""
-    pairs: list[tuple[list[tuple[int, int]], np.ndarray]] = []
+    pairs: list[tuple[list[tuple[int, int]], tuple[int, ...]]] = []
     for polarity in (Polarity.STUD, Polarity.ANTI_STUD):
         scene_snaps = _free_snaps(scene, -polarity)
-        new_snaps = np.flatnonzero(shape.snap_polarities == polarity)
-        if scene_snaps and len(new_snaps):
+        new_snaps = _snaps_of(shape, int(polarity))
+        if scene_snaps and new_snaps:
             pairs.append((scene_snaps, new_snaps))
     total = sum(len(s) * len(n) for s, n in pairs)
     if total == 0:
@@ -84,7 +91,7 @@ def _try_attach(
                 break
             pick -= block
         target_id, target_snap = scene_snaps[pick // len(new_snaps)]
-        new_snap = int(new_snaps[pick % len(new_snaps)])
+        new_snap = new_snaps[pick % len(new_snaps)]
         target = scene[target_id]
         frame = target.pose @ target.shape.snaps[target_snap].frame
         survivors = []

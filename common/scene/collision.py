@@ -16,6 +16,12 @@ _AXIS_ROTATIONS: dict[bytes, int] = {(r + 0.0).tobytes(): i for i, r in enumerat
 _FINE_CACHE_LIMIT = 1 << 18
 """Entries of the fine-check memo (group pair and relative lattice offset -> hit) before it is reset."""
 
+_FINE_MEMO: dict[tuple[object, object, tuple[float, float, float]], bool] = {}
+"""The fine-check memo, shared by every CollisionWorld of the process: the answer depends only on the
+two turned layers and their offset, and every new scene (one per reset) meets the same few pairs
+again; a per-world memo started empty at every scene. The turned layers are lru-cached objects, and a
+key holds its own, so an evicted layer's key cannot be taken by a new one."""
+
 Group = tuple[ConvexElement, ...]
 """The collision elements of one shape (static, or swept along a snap)."""
 
@@ -173,8 +179,8 @@ class CollisionWorld:
     Instances at axis-aligned poses (all lattice poses) get geometry turned into world axes, so every
     fcl object is unrotated and its broadphase box tight. A layer of several elements (studs, the
     walls and tubes under a part) is one box in the broadphase; when two such boxes meet, the elements
-    are compared pairwise, and the answer is remembered per layer pair and lattice offset, since
-    stacked bricks meet in the same few ways over and over.
+    are compared pairwise, and the answer is remembered per layer pair and lattice offset (for the
+    process, `_FINE_MEMO`), since stacked bricks meet in the same few ways over and over.
     """
 
     def __init__(self) -> None:
@@ -184,7 +190,6 @@ class CollisionWorld:
         self._poses: dict[int, np.ndarray] = {}
         self._owner: dict[int, tuple[int, _Entry]] = {}  # id(python fcl geometry) -> (instance id, entry)
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=True)
-        self._fine_memo: dict[tuple[object, object, tuple[float, float, float]], bool] = {}
 
     def _register(self, instance_id: int, shape: BrickShape, pose: np.ndarray) -> None:
         index = _axis_index(pose[:3, :3])
@@ -291,12 +296,12 @@ class CollisionWorld:
             theirs,
             (round(float(offset[0]), 6), round(float(offset[1]), 6), round(float(offset[2]), 6)),
         )
-        known = self._fine_memo.get(key)
+        known = _FINE_MEMO.get(key)
         if known is None:
-            if len(self._fine_memo) >= _FINE_CACHE_LIMIT:
-                self._fine_memo.clear()
+            if len(_FINE_MEMO) >= _FINE_CACHE_LIMIT:
+                _FINE_MEMO.clear()
             known = _fine_turned(mine, theirs, index, entry.index, np.array(key[2]))
-            self._fine_memo[key] = known
+            _FINE_MEMO[key] = known
         return known
 
     def static_hit(self, shape: BrickShape, pose: np.ndarray, ignore: int | None = None) -> int | None:

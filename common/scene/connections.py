@@ -33,6 +33,9 @@ class ConnectionIndex:
         self.check_axes = check_axes
         self._cells: dict[int, dict[tuple[int, int, int], list[tuple[int, int]]]] = {1: {}, -1: {}}
         self._world: dict[int, tuple[np.ndarray, np.ndarray, BrickShape]] = {}
+        self._lists: dict[int, tuple[list[list[float]], list[list[float]]]] = {}
+        """The same positions and axes as Python lists: the partner search reads them one float at a
+        time, where indexing numpy arrays costs a scalar object per read."""
         self._keys: dict[int, list[tuple[int, tuple[int, int, int]]]] = {}
         self._edges: dict[int, dict[int, tuple[int, int]]] = {}  # inst -> snap -> (other, other_snap)
 
@@ -42,14 +45,15 @@ class ConnectionIndex:
         positions = shape.snap_positions @ rot.T + trans
         axes = shape.snap_axes @ rot.T
         self._world[instance_id] = (positions, axes, shape)
+        pos_list, axes_list = positions.tolist(), axes.tolist()
+        self._lists[instance_id] = (pos_list, axes_list)
         self._edges[instance_id] = {}
         keys = []
-        pos_list = positions.tolist()
         for snap, (p, pol) in enumerate(zip(pos_list, shape.snap_polarities.tolist(), strict=True)):
             key = (math.floor(p[0] / _CELL), math.floor(p[1] / _CELL), math.floor(p[2] / _CELL))
             self._cells[pol].setdefault(key, []).append((instance_id, snap))
             keys.append((pol, key))
-            partner = self._find_partner(instance_id, snap, p, axes[snap], -pol, shape)
+            partner = self._find_partner(instance_id, snap, p, axes_list[snap], -pol, shape)
             if partner is not None:
                 other, other_snap = partner
                 self._edges[instance_id][snap] = partner
@@ -66,6 +70,7 @@ class ConnectionIndex:
         for other, other_snap in self._edges.pop(instance_id).values():
             del self._edges[other][other_snap]
         del self._world[instance_id]
+        del self._lists[instance_id]
 
     def move(self, instance_id: int, shape: BrickShape, pose: np.ndarray) -> None:
         """Re-index an instance after its pose changed."""
@@ -77,11 +82,12 @@ class ConnectionIndex:
         for table in self._cells.values():
             table.clear()
         self._world.clear()
+        self._lists.clear()
         self._keys.clear()
         self._edges.clear()
 
     def _find_partner(
-        self, instance_id: int, snap: int, p: list[float], axis: np.ndarray, polarity: int, shape: BrickShape
+        self, instance_id: int, snap: int, p: list[float], axis: list[float], polarity: int, shape: BrickShape
     ) -> tuple[int, int] | None:
         table = self._cells[polarity]
         if not table:
@@ -95,12 +101,13 @@ class ConnectionIndex:
                     for other, other_snap in table.get((kx, ky, kz), ()):
                         if other == instance_id:
                             continue
-                        o_pos, o_axes, o_shape = self._world[other]
+                        o_pos, o_axes = self._lists[other]
                         q = o_pos[other_snap]
                         d2 = (q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2
-                        if d2 > CONNECT_DISTANCE**2 or o_shape.snaps[other_snap].kind != kind:
+                        if d2 > CONNECT_DISTANCE**2 or self._world[other][2].snaps[other_snap].kind != kind:
                             continue
-                        if self.check_axes and float(o_axes[other_snap] @ axis) < AXIS_DOT:
+                        a = o_axes[other_snap]
+                        if self.check_axes and a[0] * axis[0] + a[1] * axis[1] + a[2] * axis[2] < AXIS_DOT:
                             continue
                         if other_snap in self._edges[other]:
                             continue

@@ -158,7 +158,18 @@ def _paper(dataset: str, frames: int, steps: int, samples: int, replay: int, cut
     )
 
 
-_CPU = TrainConfig(policy="tiny", envs=8, steps_per_epoch=512, replay_size=8192, eval_episodes=50, lr=3e-4)
+# lr 1e-3, cut to 1e-4 at 18,432 frames (about 85% of what an hour reaches on a 2-core CPU): against
+# 3e-4 constant, rc2-cpu's hour went from F1a 0.373 to 0.478 (docs/train.md, "A higher learning rate").
+_CPU = TrainConfig(
+    policy="tiny",
+    envs=8,
+    steps_per_epoch=512,
+    replay_size=8192,
+    eval_episodes=50,
+    lr=1e-3,
+    lr_cut_frames=18_432,
+    lr_after_cut=1e-4,
+)
 
 PRESETS: dict[str, TrainConfig] = {
     # The paper's table (section 4, Hyperparameters), one training sample per "training step".

@@ -38,8 +38,16 @@ def _held_out(trainer: Trainer) -> dict[str, float]:
 
 def test_a_few_minutes_of_training_beat_the_untrained_policy(tmp_path: Path) -> None:
     torch.set_num_threads(1)
+    # Batch 32 and 512 frames, so the preset's lr of 1e-3 (measured at batch 64 over an hour) is too
+    # noisy here to hold the 0.6 ratio every time (0.63 once); the bounds below were set at 3e-4.
     config = train_preset(
-        "rc2-cpu", envs=4, steps_per_epoch=128, samples_per_epoch=1024, batch_size=32, replay_size=4096
+        "rc2-cpu",
+        envs=4,
+        steps_per_epoch=128,
+        samples_per_epoch=1024,
+        batch_size=32,
+        replay_size=4096,
+        lr=3e-4,
     )
     trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
     before = _held_out(trainer)
