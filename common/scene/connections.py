@@ -33,8 +33,8 @@ class ConnectionIndex:
         self.check_axes = check_axes
         self._cells: dict[int, dict[tuple[int, int, int], list[tuple[int, int]]]] = {1: {}, -1: {}}
         self._world: dict[int, tuple[np.ndarray, np.ndarray, BrickShape]] = {}
-        self._lists: dict[int, tuple[list[list[float]], list[list[float]]]] = {}
-        """The same positions and axes as Python lists: the partner search reads them one float at a
+        self._lists: dict[int, tuple[list[list[float]], list[list[float]], BrickShape]] = {}
+        """The same, positions and axes as Python lists: the partner search reads them one float at a
         time, where indexing numpy arrays costs a scalar object per read."""
         self._keys: dict[int, list[tuple[int, tuple[int, int, int]]]] = {}
         self._edges: dict[int, dict[int, tuple[int, int]]] = {}  # inst -> snap -> (other, other_snap)
@@ -46,7 +46,7 @@ class ConnectionIndex:
         axes = shape.snap_axes @ rot.T
         self._world[instance_id] = (positions, axes, shape)
         pos_list, axes_list = positions.tolist(), axes.tolist()
-        self._lists[instance_id] = (pos_list, axes_list)
+        self._lists[instance_id] = (pos_list, axes_list, shape)
         self._edges[instance_id] = {}
         keys = []
         for snap, (p, pol) in enumerate(zip(pos_list, shape.snap_polarities.tolist(), strict=True)):
@@ -101,10 +101,10 @@ class ConnectionIndex:
                     for other, other_snap in table.get((kx, ky, kz), ()):
                         if other == instance_id:
                             continue
-                        o_pos, o_axes = self._lists[other]
+                        o_pos, o_axes, o_shape = self._lists[other]
                         q = o_pos[other_snap]
                         d2 = (q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2
-                        if d2 > CONNECT_DISTANCE**2 or self._world[other][2].snaps[other_snap].kind != kind:
+                        if d2 > CONNECT_DISTANCE**2 or o_shape.snaps[other_snap].kind != kind:
                             continue
                         a = o_axes[other_snap]
                         if self.check_axes and a[0] * axis[0] + a[1] * axis[1] + a[2] * axis[2] < AXIS_DOT:

@@ -88,7 +88,8 @@ class ActorCore:
             self.episodes += step.last
             if len(self._buffer) == self.batch_size:
                 batch = self.outbox.add(self._buffer, now)
-                batches += [] if batch is None else [batch]
+                if batch is not None:
+                    batches.append(batch)
                 self._buffer = []
         return Tick(steps, batches)
 
