@@ -32,6 +32,9 @@ class TrainConfig:
         lr, betas, weight_decay, grad_clip: AdamW and clipping (paper: 5e-5, (0.9, 0.95), 0.1; 1.0).
         lr_cut_frames: frames after which lr becomes lr_after_cut (paper, RC-8 and RC-V: 15.8M -> 1e-5).
         lr_after_cut: the learning rate after the cut.
+        lr_decay_frames: the cut is reached linearly over this many frames before `lr_cut_frames`
+            (0: a step, the paper's); a decay in place of a step keeps the high rate's progress while
+            the rate falls, where a step trades it for one drop in noise.
         env: BreakAndMakeEnv options (camera_motion, selective_modification, max_steps, ...).
         seed: seeds the pool, the sampling and the model's initialisation.
         eval_episodes: held-out test episodes `instructionet eval` runs by default.
@@ -66,6 +69,7 @@ class TrainConfig:
     grad_clip: float = 1.0
     lr_cut_frames: int | None = None
     lr_after_cut: float = 1e-5
+    lr_decay_frames: int = 0
     env: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     eval_episodes: int = 100
@@ -92,6 +96,15 @@ class TrainConfig:
             raise TrainConfigError(f"alpha must be in [0, 1], got {self.alpha}")
         if self.lr <= 0 or self.lr_after_cut <= 0:
             raise TrainConfigError("learning rates must be > 0")
+        if self.lr_decay_frames < 0:
+            raise TrainConfigError(f"lr_decay_frames must be >= 0, got {self.lr_decay_frames}")
+        if self.lr_decay_frames and self.lr_cut_frames is None:
+            raise TrainConfigError("lr_decay_frames needs lr_cut_frames, the frame the decay ends at")
+        if self.lr_cut_frames is not None and self.lr_decay_frames > self.lr_cut_frames:
+            raise TrainConfigError(
+                f"lr_decay_frames ({self.lr_decay_frames}) must not exceed "
+                f"lr_cut_frames ({self.lr_cut_frames})"
+            )
         if self.seed < 0:
             raise TrainConfigError(f"seed must be >= 0, got {self.seed}")
         if self.expert_warmup_frames < 0:

@@ -200,9 +200,18 @@ class LearnerCore:
     # -- training --------------------------------------------------------------------------------
 
     def lr_at(self, frames: int) -> float:
-        """The paper's schedule: constant, cut once after `lr_cut_frames` env steps."""
-        cut = self.config.lr_cut_frames
-        return self.config.lr_after_cut if cut is not None and frames >= cut else self.config.lr
+        """The paper's schedule: constant, cut once at `lr_cut_frames` env steps.
+
+        With `lr_decay_frames`, the cut is a linear ramp over that many frames before it.
+        """
+        config = self.config
+        cut = config.lr_cut_frames
+        if cut is None or frames >= cut:
+            return config.lr if cut is None else config.lr_after_cut
+        start = cut - config.lr_decay_frames
+        if frames < start:
+            return config.lr
+        return config.lr + (config.lr_after_cut - config.lr) * (frames - start) / config.lr_decay_frames
 
     def step(self, batch: SampleBatch) -> dict[str, float]:
         """One AdamW step on the batch's transitions at `batch.inserted_total` env steps into the run.

@@ -144,6 +144,17 @@ def test_a_poisoned_row_is_skipped_and_the_rest_trained_on(tmp_path: Path, sampl
     assert core.step(good)["skipped_rows"] == 0.0
 
 
+def test_the_learning_rate_is_cut_by_a_step_or_a_linear_decay(tmp_path: Path) -> None:
+    step = LearnerCore(train_preset("rc2-cpu", lr_cut_frames=1000), tmp_path / "step", device="cpu")
+    assert [step.lr_at(f) for f in (0, 999, 1000, 10**6)] == [1e-3, 1e-3, 1e-4, 1e-4]
+    config = train_preset("rc2-cpu", lr_cut_frames=1000, lr_decay_frames=400)
+    decay = LearnerCore(config, tmp_path / "decay", device="cpu")
+    assert [decay.lr_at(f) for f in (0, 600, 1000, 10**6)] == pytest.approx([1e-3, 1e-3, 1e-4, 1e-4])
+    assert decay.lr_at(800) == pytest.approx(5.5e-4)  # halfway down the ramp
+    never = LearnerCore(train_preset("rc2-cpu", lr_cut_frames=None), tmp_path / "never", device="cpu")
+    assert never.lr_at(10**9) == 1e-3
+
+
 def test_bad_settings_are_named() -> None:
     assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
     with pytest.raises(LearnerError, match="auto, cpu or cuda"):

@@ -206,8 +206,12 @@ def test_protocol_settings_out_of_range_are_named() -> None:
         ("cursor_dropout", 1.0, r"cursor_dropout must be in \[0, 1\)"),
         ("loss_balance", "batch", "loss_balance must be one of"),
         ("mode_weight", 0.0, "mode_weight must be > 0"),
+        ("lr_decay_frames", -1, "lr_decay_frames must be >= 0"),
+        ("lr_decay_frames", 20_000, r"must not exceed lr_cut_frames \(18432\)"),
     ):
         with pytest.raises(TrainConfigError, match=message):
             train_preset("rc2-cpu", **{field: value})
+    with pytest.raises(TrainConfigError, match="lr_decay_frames needs lr_cut_frames"):
+        train_preset("rc2", lr_decay_frames=100)
     with pytest.raises(TrainConfigError, match="summed-probability cursor loss, not 'bce'"):
         train_preset("rc2-cpu", cursor_dropout=0.5, policy_overrides={"cursor_loss": "bce"})
