@@ -15,6 +15,7 @@ reported beside them.
 
 from __future__ import annotations
 
+import argparse
 import copy
 import functools
 import os
@@ -228,7 +229,7 @@ def _free_port() -> int:
 
 
 @contextmanager
-def router(log: Path) -> Iterator[tuple[str, int]]:
+def router(log: Path, config_file: Path | None = None) -> Iterator[tuple[str, int]]:
     """`instructionet router` (services.router.main) as a subprocess on a free loopback port.
 
     Yields its endpoint and process id.
@@ -240,8 +241,9 @@ def router(log: Path) -> Iterator[tuple[str, int]]:
             [
                 sys.executable,
                 "-c",
-                "from services.router.config import RouterConfig; from services.router.main import run; "
-                f"run(RouterConfig(listen=({endpoint!r},)))",
+                "from pathlib import Path; from services.router.config import RouterConfig; "
+                "from services.router.main import run; "
+                f"run(RouterConfig(listen=({endpoint!r},), config_file={_path(config_file)}))",
             ],
             stdout=out,
             stderr=subprocess.STDOUT,
@@ -255,6 +257,11 @@ def router(log: Path) -> Iterator[tuple[str, int]]:
     finally:
         process.terminate()
         process.wait(timeout=30)
+
+
+def _path(path: Path | None) -> str:
+    """`path` as Python source for the router's command line."""
+    return "None" if path is None else f"Path({str(path)!r})"
 
 
 @contextmanager
@@ -274,9 +281,19 @@ def inprocess_sessions() -> Callable[[], Bus]:
     return lambda: MeteredBus(InProcessBus(network), CollectorRegistry())
 
 
+def _arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        help="a zenoh config file (json5) for the router and every session, e.g. to turn shared memory off",
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Measure and print the figures, then the JSON line."""
-    args = parse_args(__doc__ or "", argv)
+    args = parse_args(__doc__ or "", argv, _arguments)
+    config_file = args.zenoh_config
     repeats, count = (3, 40) if args.quick else (9, 300)
     steps = rendered_steps(4 * BATCH, "rc-8")
     chunks = [steps[i : i + BATCH] for i in range(0, len(steps), BATCH)]
@@ -286,7 +303,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     cpu_overheads: dict[int, list[float]] = {1: [], 2: []}
     with (
         tempfile.TemporaryDirectory() as folder,
-        router(Path(folder) / "router.log") as (endpoint, pid),
+        router(Path(folder) / "router.log", config_file) as (endpoint, pid),
         switch_interval(SWITCH_INTERVAL),
     ):
         # Pinned after the router started: it is a process of its own, as in `instructionet up`.
@@ -296,7 +313,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         )
         buses: dict[str, Callable[[], Callable[[], Bus]]] = {
             "inprocess": inprocess_sessions,
-            "zenoh": lambda: lambda: MeteredBus(ZenohBus(connect=[endpoint]), CollectorRegistry()),
+            "zenoh": lambda: (
+                lambda: MeteredBus(ZenohBus(connect=[endpoint], config_file=config_file), CollectorRegistry())
+            ),
         }
         for repeat in range(repeats):
             for n in (1, 2):

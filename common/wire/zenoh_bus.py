@@ -34,6 +34,14 @@ def zenoh_config(
     `mode` set and the endpoints given here replacing its own; scouting and gossip stay off unless the
     file mentions them, so a session never announces itself on a network nobody asked it to.
 
+    Shared memory is on unless the file mentions it (zenoh 1.10's default, made explicit because the
+    bus's cost depends on it): between processes of one host, a payload above 3 KB travels as a
+    handle to a memory pool, not through the socket. `bench.bus` with it off: 2-3x the overhead over
+    the in-process bus, and twice the router's CPU per MB (docs/services.md). The price: a router
+    maps the pool of every client on its host that sent it one, and keeps it after that client exits
+    (eclipse-zenoh/zenoh#2787); `{transport: {shared_memory: {enabled: false}}}` in a config file
+    turns it off.
+
     Args:
         mode: "client" (through a router), "peer" or "router".
         connect: endpoints to connect to, e.g. ["tcp/127.0.0.1:7447"].
@@ -65,6 +73,8 @@ def zenoh_config(
         config.insert_json5("scouting/multicast/enabled", "false")
     if "gossip" not in text:
         config.insert_json5("scouting/gossip/enabled", "false")
+    if "shared_memory" not in text:
+        config.insert_json5("transport/shared_memory/enabled", "true")
     return config
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -43,3 +44,15 @@ def test_two_actors_get_every_batch_stored_and_acked(chunks: list[list[Step]]) -
     assert result.resends == 0
     # The numbered batches stay pending in the templates: a second run sends them all again.
     assert bus.run_once(bus.inprocess_sessions(), actors[:1], router_pid=os.getpid()).resends == 0
+
+
+def test_the_router_takes_the_zenoh_config_file_and_a_bad_one_stops_it(tmp_path: Path) -> None:
+    config = tmp_path / "zenoh.json5"
+    config.write_text("{transport: {shared_memory: {enabled: false}}}")
+    with bus.router(tmp_path / "router.log", config) as (endpoint, pid):
+        assert endpoint.startswith("tcp/127.0.0.1:") and pid > 0
+    assert "listening" in (tmp_path / "router.log").read_text()
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{transport: ")
+    with pytest.raises(RuntimeError, match="the router exited"), bus.router(tmp_path / "bad.log", bad):
+        pass

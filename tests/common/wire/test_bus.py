@@ -7,6 +7,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 
 import pytest
 
@@ -234,10 +235,18 @@ def test_zenoh_configs_name_their_endpoints_and_scout_nothing() -> None:
     assert json.loads(config.get_json("scouting/gossip/enabled")) is False
     assert json.loads(config.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(config.get_json("connect/endpoints")) == []
+    assert json.loads(config.get_json("transport/shared_memory/enabled")) is True
     with pytest.raises(ValueError, match="connect to"):
         zenoh_config(mode="client")
     with pytest.raises(ValueError, match="mode"):
         zenoh_config(mode="server", connect=["tcp/127.0.0.1:7447"])
+
+
+def test_a_config_file_keeps_its_own_shared_memory_setting(tmp_path: Path) -> None:
+    own = tmp_path / "zenoh.json5"
+    own.write_text("{transport: {shared_memory: {enabled: false}}}")
+    config = zenoh_config(mode="client", connect=["tcp/127.0.0.1:7447"], config_file=own)
+    assert json.loads(config.get_json("transport/shared_memory/enabled")) is False
 
 
 def test_the_in_process_bus_refuses_wildcard_publications() -> None:
