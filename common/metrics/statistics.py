@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,10 +57,46 @@ def _edge_set(edges: np.ndarray) -> set[tuple[int, int, int, int]]:
     return {(a, b, sa, sb) for a, b, sa, sb in live.T.tolist()}
 
 
+MEMO_SIZE = 256
+"""Matchings `match_statistics` remembers. An actor asks for the same one many times: the env's reward
+and the expert's label of one state, and every state a failed action left as it was (69% of the calls
+of an actor tick measured, a third of its expert time)."""
+_MEMO: OrderedDict[tuple[object, ...], MatchStatistics] = OrderedDict()
+_MEMO_LOCK = threading.Lock()
+
+
+def _content(assembly: Assembly) -> tuple[object, ...]:
+    return tuple(
+        (array.dtype.str, array.shape, array.tobytes())
+        for array in (assembly.shape, assembly.color, assembly.pose, assembly.edges)
+    )
+
+
 def match_statistics(
     pred: Assembly, target: Assembly, transform: np.ndarray | None = None
 ) -> MatchStatistics:
-    """Match pred to target (at a given transform, or the best one) and classify every brick."""
+    """Match pred to target (at a given transform, or the best one) and classify every brick.
+
+    The best matching of two assemblies is remembered by their content (`MEMO_SIZE` of them, the
+    least recently used dropped first): the result is shared, and must not be modified.
+    """
+    if transform is not None:
+        return _statistics(pred, target, transform)
+    key = (_content(pred), _content(target))
+    with _MEMO_LOCK:
+        found = _MEMO.get(key)
+        if found is not None:
+            _MEMO.move_to_end(key)
+            return found
+    found = _statistics(pred, target, None)
+    with _MEMO_LOCK:
+        _MEMO[key] = found
+        if len(_MEMO) > MEMO_SIZE:
+            _MEMO.popitem(last=False)
+    return found
+
+
+def _statistics(pred: Assembly, target: Assembly, transform: np.ndarray | None) -> MatchStatistics:
     matching = match_assemblies(pred, target, transform)
     tp = matching.pairs
     matched_g = set(tp.values())

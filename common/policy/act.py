@@ -66,11 +66,15 @@ class LearnedPolicy:
         if self.sample:
             generator = torch.Generator(device=self.device)
             generator.manual_seed(int(rng.integers(2**63 - 1)))
+        # Switching modes walks every module (6% of an actor's tick when done at each act): only a
+        # model in training mode (the one-process Trainer's) is switched, and then switched back.
         training = self.model.training
-        self.model.eval()
+        if training:
+            self.model.eval()
         try:
             with torch.inference_mode():
                 choices = self.model.choose(obs, sample=self.sample, generator=generator)
         finally:
-            self.model.train(training)
+            if training:
+                self.model.train()
         return to_actions(choices)
