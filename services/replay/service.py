@@ -152,10 +152,11 @@ class ReplayService:
             return
         finally:
             self._gauges()
-        self.bus.publish(topics.acks(self.run, batch.actor_run_id), self.credentials.seal(ack), reliable=True)
-        self.acked += 1
+        # Counted before the ack goes out: whoever holds an ack finds the batch in the metrics too.
         self.metrics.batches.labels("duplicate" if ack.duplicate else "stored").inc()
         self.metrics.inserts.inc(ack.accepted)
+        self.bus.publish(topics.acks(self.run, batch.actor_run_id), self.credentials.seal(ack), reliable=True)
+        self.acked += 1
 
     def _gauges(self) -> None:
         """The gauges, and the limiter's waiting time since the last call."""

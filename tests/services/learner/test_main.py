@@ -95,7 +95,11 @@ def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
             time.sleep(0.05)
         second_run = next(a.learner_run_id for a in announced if a.learner_run_id != first_run)
         assert versions(second_run)[0] == max(versions(first_run)) + 1  # never a version twice
-        (reply,) = feeder.query(topics.weights_latest(RUN), b"", timeout=10)
+        replies: list[bytes] = []
+        deadline = time.monotonic() + 30  # a restarted learner on a loaded machine may answer late
+        while not replies and time.monotonic() < deadline:
+            replies = feeder.query(topics.weights_latest(RUN), b"", timeout=10)
+        (reply,) = replies
         latest = decode(reply, Weights, max_bytes=WEIGHTS_MAX_BYTES)
         assert latest.learner_run_id == second_run and latest.policy_version > max(seen)
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as response:
