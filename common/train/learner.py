@@ -206,8 +206,10 @@ class LearnerCore:
         """
         config = self.config
         cut = config.lr_cut_frames
-        if cut is None or frames >= cut:
-            return config.lr if cut is None else config.lr_after_cut
+        if cut is None:
+            return config.lr
+        if frames >= cut:
+            return config.lr_after_cut
         start = cut - config.lr_decay_frames
         if frames < start:
             return config.lr
