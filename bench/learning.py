@@ -2,9 +2,11 @@
 
 The paper's protocol for the table (policy alone, heads sampled, test scenes 0..N-1, episode i seeded
 with i), after a wall-clock budget of one-process training; the held-out probe's last per-head
-accuracies come from the run's log.jsonl. Run it in the background: the full run takes M minutes plus
-the evaluation (`--quick`: half a minute of short epochs and 3 episodes, for the test suite, under the same
-names: `*_train_minutes` says what was trained).
+accuracies come from the run's log.jsonl, and a final probe 8x larger (`--final-states`, the first
+states of the same test scenes) measures the trained model once more, with Wilson intervals. Run it in
+the background: the full run takes M minutes plus the evaluation (`--quick`: half a minute of short
+epochs and 3 episodes, for the test suite, under the same names: `*_train_minutes` says what was
+trained).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from common.policy.network import HEADS
 from common.train.config import train_preset
 from common.train.evaluate import endings, evaluate, intervals, table
 from common.train.loop import Trainer
+from common.train.probe import HeldOutProbe, head_intervals
 
 QUICK = {"steps_per_epoch": 64, "samples_per_epoch": 256, "heldout_states": 64}
 """What --quick changes in the preset besides the budget."""
@@ -38,6 +41,12 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--threads", type=int, default=None, help="torch threads (default: the cores the load leaves free)"
+    )
+    parser.add_argument(
+        "--final-states",
+        type=int,
+        default=2048,
+        help="expert states of test scenes in the final held-out probe (default 2048; --quick: 64)",
     )
     parser.add_argument(
         "--set",
@@ -98,12 +107,22 @@ def main(argv: Sequence[str] | None = None) -> None:
     for head in HEADS:
         if f"heldout/accuracy/{head}" in last:
             figures[f"{prefix}_heldout_{head}"] = round(last[f"heldout/accuracy/{head}"], 4)
+    # The run's probe is small (its 256 states hold about 47 inserts on RC-2: one state is 0.02 of
+    # colour); the final one is 8x larger and says its interval.
+    final = HeldOutProbe(config, 64 if args.quick else args.final_states).measure(trainer.model)
+    figures[f"{prefix}_final_heldout_states"] = float(final["heldout/rows/mode"])
+    for head, measured in head_intervals(final).items():
+        figures[f"{prefix}_final_heldout_{head}"] = round(measured["accuracy"], 4)
+        for name in ("ci95_low", "ci95_high", "rows"):
+            figures[f"{prefix}_final_heldout_{head}_{name}"] = round(measured[name], 4)
     units = {name: "" for name in figures}
     units |= {
         f"{prefix}_frames": "env steps",
         f"{prefix}_samples": "samples",
         f"{prefix}_train_minutes": "min",
+        f"{prefix}_final_heldout_states": "states",
     }
+    units |= {name: "states" for name in figures if name.endswith("_rows")}
     for name, value in figures.items():
         print(f"  {name}: {value}")
     report("learning", figures, units)

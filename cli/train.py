@@ -86,6 +86,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         "--csv", type=Path, default=None, help="per-episode CSV (default: next to the checkpoint)"
     )
     ev.add_argument("--mcap", type=Path, default=None, help="also log every episode to this MCAP file")
+    ev.add_argument(
+        "--probe",
+        type=at_least(1),
+        default=None,
+        metavar="STATES",
+        help="also each head's accuracy on this many expert states of test scenes, with 95%% intervals",
+    )
     ev.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     ev.set_defaults(func=_eval)
 
@@ -171,5 +178,15 @@ def _eval(args: argparse.Namespace) -> int:
         "csv": str(csv_path),
         **({} if args.mcap is None else {"mcap": str(args.mcap)}),
     }
+    if args.probe is not None:
+        from dataclasses import replace
+
+        from common.train.probe import HeldOutProbe, head_intervals
+
+        probe = HeldOutProbe(replace(config, dataset=dataset), args.probe)
+        row["heldout"] = {
+            head: {k: round(v, 4) for k, v in measured.items()}
+            for head, measured in head_intervals(probe.measure(model)).items()
+        }
     print(json.dumps(row))
     return 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
@@ -67,7 +68,10 @@ class HeldOutProbe:
         return len(self.batch.transitions)
 
     def measure(self, model: InstructioNet) -> dict[str, float]:
-        """`heldout/loss` and `heldout/accuracy/<head>` (heads that some held state reads), in eval mode."""
+        """`heldout/loss`; `heldout/accuracy/<head>` and `heldout/rows/<head>` (eval mode).
+
+        Each head that some held state reads has both: its accuracy, and how many held states read it.
+        """
         rows = self.batch.transitions
         sums = {"loss": 0.0, **{head: 0.0 for head in HEADS}}
         counts = dict.fromkeys(HEADS, 0)
@@ -85,4 +89,34 @@ class HeldOutProbe:
         model.train(was_training)
         found = {"heldout/loss": sums["loss"] / len(rows)}
         found |= {f"heldout/accuracy/{head}": sums[head] / counts[head] for head in HEADS if counts[head]}
+        found |= {f"heldout/rows/{head}": float(counts[head]) for head in HEADS if counts[head]}
         return found
+
+
+def accuracy_interval(accuracy: float, rows: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson's interval for an accuracy measured on `rows` states (exact at 0 and 1, unlike the normal's).
+
+    The held states of one episode are not independent draws, so read it as a lower bound on the spread.
+
+    Raises:
+        ValueError: no rows, or an accuracy outside [0, 1].
+    """
+    if rows < 1 or not 0.0 <= accuracy <= 1.0:
+        raise ValueError(f"an interval needs rows >= 1 and an accuracy in [0, 1], got {accuracy} on {rows}")
+    from scipy import stats
+
+    z = float(stats.norm.ppf(0.5 + level / 2))
+    centre = (accuracy + z * z / (2 * rows)) / (1 + z * z / rows)
+    half = z * math.sqrt(accuracy * (1 - accuracy) / rows + z * z / (4 * rows * rows)) / (1 + z * z / rows)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def head_intervals(found: dict[str, float]) -> dict[str, dict[str, float]]:
+    """Per head that `HeldOutProbe.measure` measured: its accuracy, Wilson's 95% interval and its rows."""
+    table = {}
+    for head in HEADS:
+        if f"heldout/accuracy/{head}" in found:
+            accuracy, rows = found[f"heldout/accuracy/{head}"], int(found[f"heldout/rows/{head}"])
+            low, high = accuracy_interval(accuracy, rows)
+            table[head] = {"accuracy": accuracy, "ci95_low": low, "ci95_high": high, "rows": float(rows)}
+    return table

@@ -43,6 +43,10 @@ CONTRACTS = {
         "rc2_cpu_60min_f1b",
         "rc2_cpu_60min_heldout_color",
         "rc2_cpu_60min_heldout_mode",
+        "rc2_cpu_60min_final_heldout_states",
+        "rc2_cpu_60min_final_heldout_color",
+        "rc2_cpu_60min_final_heldout_color_ci95_low",
+        "rc2_cpu_60min_final_heldout_color_ci95_high",
     },
     "codec": {
         "batch_bytes",

@@ -26,6 +26,7 @@ from tests.helpers import fails
         (["train", "--out", "RUN", "--device", "tpu"], "argument --device: invalid choice"),
         (["eval", "--checkpoint", "nowhere"], "no checkpoint there"),
         (["eval", "--checkpoint", "RUN", "--episodes", "0"], "argument --episodes: must be an integer >= 1"),
+        (["eval", "--checkpoint", "RUN", "--probe", "0"], "argument --probe: must be an integer >= 1"),
     ],
 )
 def test_bad_input_is_a_clear_error(
@@ -68,7 +69,10 @@ def test_eval_takes_a_learner_services_folder_as_it_takes_a_train_run(
         core.step(sample(4, start=start))
     core.publish()
     core.save()
-    assert main(["eval", "--checkpoint", str(folder), "--episodes", "1"]) == 0
+    assert main(["eval", "--checkpoint", str(folder), "--episodes", "1", "--probe", "24"]) == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert row["dataset"] == "rc-2" and row["episodes"] == 1 and row["policy_version"] == 1
     assert Path(row["csv"]).parent == folder
+    mode = row["heldout"]["mode"]  # the probe: every held state reads the mode
+    assert mode["rows"] == 24 and mode["ci95_low"] <= mode["accuracy"] <= mode["ci95_high"]
+    assert {"mode", "shape", "color"} <= set(row["heldout"])
