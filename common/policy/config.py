@@ -17,6 +17,12 @@ RC_COLORS = 6
 """Palette size of the RC datasets (common.data.registry): the default colour head."""
 
 
+PARAMETERS = ("rotation", "translation", "shape", "color", "button")
+"""The discrete mode parameters, in the order the heads decode them (after mode, before the cursor)."""
+
+HEADS = ("mode", *PARAMETERS, "click", "release")
+"""Every head, in decoding order."""
+
 LOSS_BALANCES = ("row", "head")
 """How the imitation loss weighs its heads (`common.policy.losses.policy_loss`): "row" is the paper's."""
 

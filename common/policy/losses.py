@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import torch
@@ -95,7 +96,7 @@ def policy_loss(
     cursor: CursorLoss = CursorLoss.SUMMED,
     cursor_dropout: float = 0.0,
     balance: str = "row",
-    mode_weight: float = 1.0,
+    weights: Mapping[str, float] | None = None,
 ) -> LossOutput:
     """Losses of the network's logits against the batch's expert labels.
 
@@ -107,17 +108,20 @@ def policy_loss(
     `balance` "row" (the paper's): per row, the sum of its active heads' losses, averaged over all
     rows, so a head read on a tenth of the rows (colour, on RC-2) weighs a tenth of the mode.
     "head": the sum over heads of each head's mean over the rows that read it, so every head read in
-    the batch weighs the same as the mode. `mode_weight` multiplies the mode's term in either (1: the
-    paper's), to give back to the mode what "head" gives the heads read on few rows.
+    the batch weighs the same as the mode. `weights` multiplies a head's term in either (a head not
+    named: 1, the paper's): the mode's, to give back to the mode what "head" gives the heads read on
+    few rows; the release's, read on a tenth of RC-2's rows.
 
     Raises:
-        ValueError: cursor dropout with a cursor loss other than the summed probability, or an unknown
-            balance.
+        ValueError: cursor dropout with a cursor loss other than the summed probability, an unknown
+            balance, or a weight for no head.
     """
     if cursor_dropout and cursor != CursorLoss.SUMMED:
         raise ValueError(f"cursor dropout applies to the summed-probability loss, not {cursor.value}")
     if balance not in LOSS_BALANCES:
         raise ValueError(f"loss balance must be one of {LOSS_BALANCES}, got {balance!r}")
+    if weights and not set(weights) <= set(HEADS):
+        raise ValueError(f"loss weights name heads {sorted(set(weights) - set(HEADS))}; heads: {HEADS}")
     active = active_heads(batch.expert.mode)
     rows = len(batch)
     per_row: dict[str, torch.Tensor] = {}
@@ -151,7 +155,7 @@ def policy_loss(
         summed = masked.sum()
         losses[name] = summed / max(count, 1)
         term = losses[name] if balance == "head" else summed / rows
-        total = total + (mode_weight * term if name == "mode" else term)
+        total = total + (weights.get(name, 1.0) * term if weights else term)
         counts[name] = count
         if count:
             accuracy[name] = float(hits[name][gate].float().mean())
@@ -163,8 +167,8 @@ def compute_loss(
     batch: PolicyBatch,
     cursor_dropout: float = 0.0,
     balance: str = "row",
-    mode_weight: float = 1.0,
+    weights: Mapping[str, float] | None = None,
 ) -> LossOutput:
     """Teacher-forced forward pass and `policy_loss` with the model's configured cursor loss."""
     logits = model(batch.obs, batch.expert)
-    return policy_loss(logits, batch, model.config.cursor_loss, cursor_dropout, balance, mode_weight)
+    return policy_loss(logits, batch, model.config.cursor_loss, cursor_dropout, balance, weights)

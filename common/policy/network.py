@@ -11,14 +11,8 @@ from torch import nn
 
 from common.env.spaces import MODE_KEYS, NUM_ROTATIONS, NUM_TRANSLATIONS, Mode
 from common.errors import PolicyError
-from common.policy.config import PATCH, PolicyConfig
+from common.policy.config import HEADS, PARAMETERS, PATCH, PolicyConfig
 from common.policy.obs import ObsTensors
-
-PARAMETERS = ("rotation", "translation", "shape", "color", "button")
-"""The discrete mode parameters, in the order the heads decode them (after mode, before the cursor)."""
-
-HEADS = ("mode", *PARAMETERS, "click", "release")
-"""Every head, in decoding order."""
 
 _ACTIVE = torch.tensor([[h == "mode" or h in MODE_KEYS[m] for h in HEADS] for m in Mode], dtype=torch.bool)
 

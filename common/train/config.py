@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from common.errors import InstructioNetError
-from common.policy.config import LOSS_BALANCES
+from common.policy.config import HEADS, LOSS_BALANCES
 
 
 class TrainConfigError(InstructioNetError, ValueError):
@@ -48,6 +48,8 @@ class TrainConfig:
             heads' losses, averaged over rows) or "head" (each head's mean over the rows that read
             it, summed: a head read on few rows weighs as much as the mode); `policy_loss`.
         mode_weight: the mode's term in the loss is multiplied by this (1: the paper's).
+        head_weights: the other heads' terms multiplied likewise, by head name (e.g. {"release": 3.0};
+            a head not named: 1, the paper's).
         eval_sample: held-out evaluation samples every head (the paper), else takes the argmax.
         heldout_states: expert states of test scenes the held-out probe holds (0: no probe); its
             per-head accuracies are logged every epoch (the Trainer) or publication (the learner).
@@ -78,6 +80,7 @@ class TrainConfig:
     cursor_dropout: float = 0.0
     loss_balance: str = "row"
     mode_weight: float = 1.0
+    head_weights: dict[str, float] = field(default_factory=dict)
     eval_sample: bool = True
     heldout_states: int = 256
 
@@ -119,6 +122,19 @@ class TrainConfig:
             raise TrainConfigError(f"loss_balance must be one of {LOSS_BALANCES}, got {self.loss_balance!r}")
         if not self.mode_weight > 0:
             raise TrainConfigError(f"mode_weight must be > 0, got {self.mode_weight}")
+        others = set(HEADS) - {"mode"}
+        if not isinstance(self.head_weights, dict) or not set(self.head_weights) <= others:
+            raise TrainConfigError(
+                f"head_weights must map heads of {sorted(others)} to weights (the mode's is mode_weight), "
+                f"got {self.head_weights!r}"
+            )
+        bad = {
+            k: v
+            for k, v in self.head_weights.items()
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and v > 0)
+        }
+        if bad:
+            raise TrainConfigError(f"head_weights must be numbers > 0, got {bad}")
         cursor_loss = str(self.policy_overrides.get("cursor_loss", "summed"))
         if self.cursor_dropout and cursor_loss != "summed":
             raise TrainConfigError(
@@ -131,6 +147,12 @@ class TrainConfig:
         if self.truncate_unchanged is None or "max_steps_unchanged" in self.env:
             return dict(self.env)
         return {**self.env, "max_steps_unchanged": self.truncate_unchanged}
+
+    @property
+    def loss_weights(self) -> dict[str, float]:
+        """Each head's weight in the loss that differs from 1 (`policy_loss`'s `weights`)."""
+        weights = {"mode": self.mode_weight, **self.head_weights}
+        return {head: float(w) for head, w in weights.items() if w != 1}
 
     @property
     def samples_per_insert(self) -> float:

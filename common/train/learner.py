@@ -250,7 +250,7 @@ class LearnerCore:
                 policy_batch,
                 self.config.cursor_dropout,
                 self.config.loss_balance,
-                self.config.mode_weight,
+                self.config.loss_weights,
             )
         self.optimizer.zero_grad(set_to_none=True)
         out.total.backward()

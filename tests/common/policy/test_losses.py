@@ -130,10 +130,29 @@ def test_head_balance_sums_each_heads_mean_over_the_rows_that_read_it() -> None:
 def test_the_mode_weight_multiplies_the_mode_term_alone(balance: str) -> None:
     logits, batch = tiny_batch([Mode.ROTATE, Mode.INSERT, Mode.PUSH])
     plain = policy_loss(logits, batch, balance=balance)
-    weighted = policy_loss(logits, batch, balance=balance, mode_weight=3.0)
+    weighted = policy_loss(logits, batch, balance=balance, weights={"mode": 3.0})
     mode = plain.losses["mode"].item()  # mode is read on every row: its term is its mean in both
     assert weighted.total.item() == pytest.approx(plain.total.item() + 2.0 * mode, rel=1e-6)
     assert weighted.losses["mode"].item() == pytest.approx(mode)
+
+
+@pytest.mark.parametrize(("balance", "share"), [("row", 1 / 4), ("head", 1.0)])
+def test_a_head_weight_multiplies_that_heads_term_alone(balance: str, share: float) -> None:
+    logits, batch = tiny_batch([Mode.ASSEMBLE, Mode.INSERT, Mode.PUSH, Mode.PUSH])
+    plain = policy_loss(logits, batch, balance=balance)
+    weighted = policy_loss(logits, batch, balance=balance, weights={"release": 4.0, "color": 1.0})
+    release = plain.losses["release"].item()  # read on 1 row of 4: "row" weighs it 1/4, "head" 1
+    assert weighted.total.item() == pytest.approx(plain.total.item() + 3.0 * share * release, rel=1e-6)
+    assert {k: v.item() for k, v in weighted.losses.items()} == pytest.approx(
+        {k: v.item() for k, v in plain.losses.items()}
+    )
+    assert weighted.accuracy == plain.accuracy
+
+
+def test_a_weight_for_no_head_is_refused() -> None:
+    logits, batch = tiny_batch([Mode.PUSH])
+    with pytest.raises(ValueError, match=r"loss weights name heads \['colour'\]"):
+        policy_loss(logits, batch, weights={"colour": 2.0})
 
 
 def test_an_unknown_loss_balance_is_refused() -> None:

@@ -79,6 +79,18 @@ def test_the_loss_balance_of_the_config_is_the_one_trained(tmp_path: Path, sampl
     assert figures["loss"] == pytest.approx(heads, rel=1e-5)
 
 
+def test_the_head_weights_of_the_config_are_the_ones_trained(tmp_path: Path, sample: Sampler) -> None:
+    weights = {"shape": 3.0, "color": 5.0}
+    config = train_preset("rc2-cpu", loss_balance="head", mode_weight=2.0, head_weights=weights)
+    core = LearnerCore(config, tmp_path, preset="rc2-cpu", device="cpu")
+    figures = core.step(sample(8, acted_by=0))
+    factors = {"mode": 2.0, **weights}
+    read = [h for h in HEADS if f"loss/{h}" in figures]
+    weighted = sum(factors.get(h, 1.0) * figures[f"loss/{h}"] for h in read)
+    assert figures["loss"] == pytest.approx(weighted, rel=1e-5)
+    assert figures["loss"] > sum(figures[f"loss/{h}"] for h in read)  # the weights did count
+
+
 def test_a_restart_resumes_and_never_publishes_a_version_again(tmp_path: Path, sample: Sampler) -> None:
     first = make("rc2-cpu", tmp_path, publish_every=1, checkpoint_every=2)
     seen = [first.publish()]

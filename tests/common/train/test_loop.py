@@ -199,6 +199,12 @@ def test_the_papers_protocol_settings_reach_the_run(tmp_path: Path) -> None:
     assert paper.eval_sample and train_preset("rc2-bce").cursor_dropout == 0.0
 
 
+def test_loss_weights_name_the_heads_that_differ_from_one() -> None:
+    assert train_preset("rc2-cpu").loss_weights == {}
+    config = train_preset("rc2-cpu", mode_weight=4.0, head_weights={"release": 3, "click": 1.0})
+    assert config.loss_weights == {"mode": 4.0, "release": 3.0}
+
+
 def test_protocol_settings_out_of_range_are_named() -> None:
     for field, value, message in (
         ("expert_warmup_frames", -1, "expert_warmup_frames must be >= 0"),
@@ -206,6 +212,11 @@ def test_protocol_settings_out_of_range_are_named() -> None:
         ("cursor_dropout", 1.0, r"cursor_dropout must be in \[0, 1\)"),
         ("loss_balance", "batch", "loss_balance must be one of"),
         ("mode_weight", 0.0, "mode_weight must be > 0"),
+        ("head_weights", {"mode": 2.0}, "the mode's is mode_weight"),
+        ("head_weights", {"colour": 2.0}, "head_weights must map heads of"),
+        ("head_weights", [2.0], "head_weights must map heads of"),
+        ("head_weights", {"release": 0}, "head_weights must be numbers > 0"),
+        ("head_weights", {"release": "3"}, "head_weights must be numbers > 0"),
         ("lr_decay_frames", -1, "lr_decay_frames must be >= 0"),
         ("lr_decay_frames", 20_000, r"must not exceed lr_cut_frames \(18432\)"),
     ):
