@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from statistics import NormalDist
 
 import torch
 
@@ -103,9 +104,7 @@ def accuracy_interval(accuracy: float, rows: int, level: float = 0.95) -> tuple[
     """
     if rows < 1 or not 0.0 <= accuracy <= 1.0:
         raise ValueError(f"an interval needs rows >= 1 and an accuracy in [0, 1], got {accuracy} on {rows}")
-    from scipy import stats
-
-    z = float(stats.norm.ppf(0.5 + level / 2))
+    z = NormalDist().inv_cdf(0.5 + level / 2)
     centre = (accuracy + z * z / (2 * rows)) / (1 + z * z / rows)
     half = z * math.sqrt(accuracy * (1 - accuracy) / rows + z * z / (4 * rows * rows)) / (1 + z * z / rows)
     return max(0.0, centre - half), min(1.0, centre + half)
