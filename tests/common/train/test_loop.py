@@ -217,6 +217,7 @@ def test_protocol_settings_out_of_range_are_named() -> None:
         ("head_weights", [2.0], "head_weights must map heads of"),
         ("head_weights", {"release": 0}, "head_weights must be numbers > 0"),
         ("head_weights", {"release": "3"}, "head_weights must be numbers > 0"),
+        ("head_weights", {"release": True}, "head_weights must be numbers > 0"),
         ("lr_decay_frames", -1, "lr_decay_frames must be >= 0"),
         ("lr_decay_frames", 20_000, r"must not exceed lr_cut_frames \(18432\)"),
     ):
