@@ -53,8 +53,8 @@ _BY_TAG: dict[str, type] = {cls.__name__: cls for cls in MESSAGES}
 _ENVELOPE = ("type", "version", "body")
 
 M = TypeVar("M")
-Converter = Callable[[Any, str], Any]
-"""Checks one decoded value against a field's type (and rebuilds it); the str names it in errors."""
+Converter = Callable[[Any], Any]
+"""Checks one decoded value against a field's type and rebuilds it; a misfit raises `_Misfit`."""
 
 
 def _array_to_ext(array: np.ndarray) -> msgpack.ExtType:
@@ -153,7 +153,10 @@ def decode(data: bytes, expected_type: type | None = None, max_bytes: int = DEFA
         raise WireError("unknown_type", f"type {excerpt(tag)} is not one of {sorted(_BY_TAG)}")
     if expected_type is not None and cls is not expected_type:
         raise WireError("wrong_type", f"expected {expected_type.__name__}, got {tag}")
-    return _converter(cls)(envelope["body"], tag)
+    try:
+        return _converter(cls)(envelope["body"])
+    except _Misfit as misfit:
+        raise misfit.error(tag) from None
 
 
 _TYPE_FIRST = b"\x83\xa4type"
@@ -188,47 +191,77 @@ def excerpt(value: Any) -> str:
     return text if len(text) <= EXCERPT else f"{text[: EXCERPT - 3]}..."
 
 
-def _fail(path: str, wanted: str, value: Any) -> typing.NoReturn:
-    raise WireError("bad_field", f"{path} must be {wanted}, got {type(value).__name__}")
+class _Misfit(Exception):
+    """A decoded value that does not fit its field type.
+
+    Converters take no path (building one per field was most of the decode's time); the containers
+    a misfit passes through prepend their step to `where` on its way out, so only a failure pays.
+    """
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.where: list[str] = []
+
+    def error(self, root: str) -> WireError:
+        """The WireError a caller sees: the field's path from `root`, then what is wrong."""
+        return WireError("bad_field", f"{root}{''.join(reversed(self.where))}{self.detail}")
+
+
+def _fail(wanted: str, value: Any) -> typing.NoReturn:
+    raise _Misfit(f" must be {wanted}, got {type(value).__name__}")
 
 
 def _scalar(kind: type) -> Converter:
-    def convert(value: Any, path: str) -> Any:
-        if isinstance(value, bool) and kind is not bool:
-            _fail(path, kind.__name__, value)
-        if kind is float and isinstance(value, int):
+    # msgpack yields exact types, so `type(...) is` is the check (and it keeps bool out of int).
+    def convert(value: Any) -> Any:
+        if type(value) is kind:
+            return value
+        if kind is float and type(value) is int:
             return float(value)
-        if not isinstance(value, kind):
-            _fail(path, kind.__name__, value)
-        return value
+        _fail(kind.__name__, value)
 
     return convert
 
 
-def _array(value: Any, path: str) -> Any:
+def _array(value: Any) -> Any:
     if not isinstance(value, np.ndarray):
-        _fail(path, "an array (ext type)", value)
+        _fail("an array (ext type)", value)
     return value
 
 
 def _optional(inner: Converter) -> Converter:
-    return lambda value, path: None if value is None else inner(value, path)
+    return lambda value: None if value is None else inner(value)
 
 
 def _sequence(inner: Converter) -> Converter:
-    def convert(value: Any, path: str) -> tuple[Any, ...]:
+    def convert(value: Any) -> tuple[Any, ...]:
         if not isinstance(value, list):
-            _fail(path, "an array", value)
-        return tuple(inner(item, f"{path}[{i}]") for i, item in enumerate(value))
+            _fail("an array", value)
+        items = []
+        for index, item in enumerate(value):
+            try:
+                items.append(inner(item))
+            except _Misfit as misfit:
+                misfit.where.append(f"[{index}]")
+                raise
+        return tuple(items)
 
     return convert
 
 
 def _mapping(inner: Converter) -> Converter:
-    def convert(value: Any, path: str) -> dict[str, Any]:
+    def convert(value: Any) -> dict[str, Any]:
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-            _fail(path, "a map with string keys", value)
-        return {k: inner(v, f"{path}.{k}") for k, v in value.items()}
+            _fail("a map with string keys", value)
+        items = {}
+        for key, item in value.items():
+            try:
+                items[key] = inner(item)
+            except _Misfit as misfit:
+                misfit.where.append(f".{key}")
+                raise
+        return items
 
     return convert
 
@@ -237,17 +270,23 @@ def _message(cls: type) -> Converter:
     hints = typing.get_type_hints(cls)
     fields = {f.name: _converter(hints[f.name]) for f in dataclasses.fields(cls)}
 
-    def convert(value: Any, path: str) -> Any:
+    def convert(value: Any) -> Any:
         if not isinstance(value, dict):
-            _fail(path, f"a {cls.__name__} map", value)
+            _fail(f"a {cls.__name__} map", value)
         if value.keys() != fields.keys():
             missing, extra = sorted(fields.keys() - value.keys()), sorted(value.keys() - fields.keys())
-            raise WireError("bad_field", f"{path}: missing fields {missing}, unknown fields {extra}")
-        kwargs = {name: conv(value[name], f"{path}.{name}") for name, conv in fields.items()}
+            raise _Misfit(f": missing fields {missing}, unknown fields {extra}")
+        kwargs = {}
+        for name, conv in fields.items():
+            try:
+                kwargs[name] = conv(value[name])
+            except _Misfit as misfit:
+                misfit.where.append(f".{name}")
+                raise
         try:
             return cls(**kwargs)
         except ValueError as exc:
-            raise WireError("bad_field", f"{path}: {exc}") from None
+            raise _Misfit(f": {exc}") from None
 
     return convert
 

@@ -13,9 +13,14 @@ DIGEST_BYTES = 16
 """Length of an instruction image's blake2b digest."""
 
 
-def _check(condition: bool, message: str) -> None:
+def _check(condition: bool, message: str, *args: object) -> None:
+    """Raise ValueError(message.format(*args)) unless `condition`.
+
+    The message is formatted only on failure: every decoded transition runs a dozen checks, and
+    formatting them all was a tenth of the replay's decode.
+    """
     if not condition:
-        raise ValueError(message)
+        raise ValueError(message.format(*args))
 
 
 MAX_ID = 128
@@ -29,14 +34,20 @@ def _run_id(name: str, value: str) -> None:
     _check(
         0 < len(value) <= MAX_ID
         and not any(c in _NOT_IN_KEYS or not c.isprintable() or c.isspace() for c in value),
-        f"{name} is not 1 to {MAX_ID} printable characters without spaces or * $ / # ?",
+        "{} is not 1 to {} printable characters without spaces or * $ / # ?",
+        name,
+        MAX_ID,
     )
 
 
 def _pixel(name: str, value: tuple[int, ...], height: int, width: int) -> None:
     _check(
         len(value) == 2 and 0 <= value[0] < height and 0 <= value[1] < width,
-        f"{name} {value} is not a (row, col) pixel of a {height}x{width} image",
+        "{} {} is not a (row, col) pixel of a {}x{} image",
+        name,
+        value,
+        height,
+        width,
     )
 
 
@@ -55,7 +66,7 @@ class InstructionImage:
     image: bytes
 
     def __post_init__(self) -> None:
-        _check(len(self.digest) == DIGEST_BYTES, f"an instruction digest is {DIGEST_BYTES} bytes")
+        _check(len(self.digest) == DIGEST_BYTES, "an instruction digest is {} bytes", DIGEST_BYTES)
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,19 +117,22 @@ class Transition:
     def __post_init__(self) -> None:
         _check(
             len(self.image_shape) == 3 and self.image_shape[2] == 3 and min(self.image_shape) > 0,
-            f"image_shape {self.image_shape} is not (H, W, 3)",
+            "image_shape {} is not (H, W, 3)",
+            self.image_shape,
         )
         height, width, _ = self.image_shape
-        _check(self.index >= 0, f"step index {self.index} < 0")
-        _check(self.phase in (0, 1), f"phase {self.phase} is neither 0 (break) nor 1 (make)")
-        _check(len(self.instruction) in (0, DIGEST_BYTES), f"instruction is b'' or {DIGEST_BYTES} bytes")
-        _check(self.recolor is None or len(self.recolor) == 2, f"recolor {self.recolor} is not (from, to)")
+        _check(self.index >= 0, "step index {} < 0", self.index)
+        _check(self.phase in (0, 1), "phase {} is neither 0 (break) nor 1 (make)", self.phase)
+        _check(len(self.instruction) in (0, DIGEST_BYTES), "instruction is b'' or {} bytes", DIGEST_BYTES)
+        _check(self.recolor is None or len(self.recolor) == 2, "recolor {} is not (from, to)", self.recolor)
         _pixel("click", self.click, height, width)
         _pixel("release", self.release, height, width)
         packed = (height * width + 7) // 8
         for name in ("click_mask", "release_mask"):
             size = len(getattr(self, name))
-            _check(size == packed, f"{name} is {size} bytes, a packed {height}x{width} mask {packed}")
+            _check(
+                size == packed, "{} is {} bytes, a packed {}x{} mask {}", name, size, height, width, packed
+            )
 
     @property
     def last(self) -> bool:
@@ -144,7 +158,7 @@ class TransitionBatch:
 
     def __post_init__(self) -> None:
         _run_id("actor_run_id", self.actor_run_id)  # the ack goes to a key made of it
-        _check(self.seq >= 0, f"seq {self.seq} < 0")
+        _check(self.seq >= 0, "seq {} < 0", self.seq)
         _check_references(self.transitions, self.instructions)
 
 
@@ -156,7 +170,9 @@ def _check_references(
     for t in transitions:
         _check(
             not t.instruction or (t.episode_id, t.instruction) in held,
-            f"transition {t.episode_id}/{t.index} refers to an instruction image the batch lacks",
+            "transition {}/{} refers to an instruction image the batch lacks",
+            t.episode_id,
+            t.index,
         )
 
 
@@ -231,7 +247,7 @@ class SampleRequest:
 
     def __post_init__(self) -> None:
         _run_id("learner_run_id", self.learner_run_id)
-        _check(self.count >= 1, f"count {self.count} < 1")
+        _check(self.count >= 1, "count {} < 1", self.count)
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,7 +331,7 @@ class Signed:
     body: bytes
 
     def __post_init__(self) -> None:
-        _check(len(self.signature) == SIGNATURE_BYTES, f"a signature is {SIGNATURE_BYTES} bytes")
+        _check(len(self.signature) == SIGNATURE_BYTES, "a signature is {} bytes", SIGNATURE_BYTES)
 
 
 MESSAGES: tuple[type, ...] = (
