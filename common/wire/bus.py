@@ -3,9 +3,11 @@
 Two implementations: `common.wire.zenoh_bus.ZenohBus` (the real one) and
 `common.wire.inprocess.InProcessBus` (threads and queues, for tests). Both give the same behaviour:
 callbacks run on a bus thread, never the caller's; one subscriber sees one publisher's messages in
-order; `reliable=True` blocks the publisher while a receiver is behind (zenoh CongestionControl.BLOCK)
-and `reliable=False` drops instead (DROP, for telemetry); a callback or handler that raises is logged
-and the bus keeps running. Key expressions come from `common.wire.topics`.
+order (while it keeps up: zenoh's shared memory does not keep this past a 100 ms stall of the
+receiving thread, docs/wire.md "Delivery"); `reliable=True` blocks the publisher while a receiver is
+behind (zenoh CongestionControl.BLOCK) and `reliable=False` drops instead (DROP, for telemetry); a
+callback or handler that raises is logged and the bus keeps running. Key expressions come from
+`common.wire.topics`.
 """
 
 from __future__ import annotations

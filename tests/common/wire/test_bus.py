@@ -16,7 +16,8 @@ from common.wire.bus import Bus
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.zenoh_bus import ZenohBus, zenoh_config
 
-Connect = Callable[[], Bus]
+Connect = Callable[..., Bus]
+"""Opens a session; `shared_memory=False` turns zenoh's shared-memory transport off for it."""
 
 WAIT = 5.0
 """Seconds any condition below may take before the test fails (they take milliseconds)."""
@@ -50,11 +51,16 @@ def connect(request: pytest.FixtureRequest) -> Iterator[Connect]:
     opened: list[Bus] = []
     network = InProcessNetwork()
 
-    def open_session() -> Bus:
+    def open_session(shared_memory: bool = True) -> Bus:
         if request.param == "inprocess":
             bus: Bus = InProcessBus(network)
         else:
-            bus = ZenohBus(mode="client", connect=[request.getfixturevalue("router")])
+            own = None
+            if not shared_memory:
+                own = request.getfixturevalue("tmp_path") / "no-shm.json5"
+                own.write_text(json.dumps({"transport": {"shared_memory": {"enabled": False}}}))
+            endpoint = request.getfixturevalue("router")
+            bus = ZenohBus(mode="client", connect=[endpoint], config_file=own)
         opened.append(bus)
         return bus
 
@@ -88,7 +94,11 @@ def test_subscribers_get_every_message_in_order(connect: Connect, run: str) -> N
 
 
 def test_reliable_publishing_to_a_slow_subscriber_loses_nothing(connect: Connect, run: str) -> None:
-    sender, receiver = connect(), connect()
+    # Without shared memory: zenoh's reliability does not hold for shared-memory payloads while the
+    # receiving thread stalls past its watchdog's 100 ms (eclipse-zenoh/zenoh#2628), and this
+    # subscriber stalls it on purpose (seen here once in about 13 loaded runs: a payload out of
+    # place). The services do not rely on it: acks and resends, docs/wire.md "Delivery".
+    sender, receiver = connect(shared_memory=False), connect(shared_memory=False)
     key = topics.transitions(run)
     got: list[int] = []
 
