@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from cli.args import at_least, service_logging
+from common.wire.topics import MAX_SHARDS
 from services.actor.config import MIXTURES, ActorConfig
 from services.config import BusConfig, ServiceConfig
 
@@ -49,6 +50,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default=_D.device, help="where the policy runs (cpu or cuda)")
     p.add_argument(
         "--threads", type=at_least(1, 256), default=_D.threads, help=f"torch threads (default {_D.threads})"
+    )
+    p.add_argument(
+        "--replay-shards",
+        type=at_least(1, MAX_SHARDS),
+        default=_D.replay_shards,
+        metavar="N",
+        help="the run's replay shards: batches go to the one this actor's run id hashes to (default 1)",
     )
     ServiceConfig.add_arguments(p, _D.service)
     p.set_defaults(func=_actor)

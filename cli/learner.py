@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from cli.args import at_least
+from common.wire.topics import MAX_SHARDS
 from services.config import DEVICES, BusConfig, ServiceConfig
 from services.learner.config import LearnerConfig
 
@@ -58,6 +59,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         "--compile",
         action="store_true",
         help="compile the training forward with torch.compile (off by default; docs/gpu.md)",
+    )
+    p.add_argument(
+        "--replay-shards",
+        type=at_least(1, MAX_SHARDS),
+        default=_D.replay_shards,
+        metavar="N",
+        help="the run's replay shards: each step asks all of them, a share of the batch each (default 1)",
     )
     p.set_defaults(func=_learner)
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from cli.args import at_least
+from common.wire.topics import MAX_SHARDS
 from services.config import BusConfig, ServiceConfig
 from services.replay.config import ReplayConfig
 
@@ -44,6 +45,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         help=f"most transitions one sample request may ask for (default {_D.max_sample})",
     )
     p.add_argument("--name", default=_D.name, help="this instance's name")
+    p.add_argument(
+        "--shard",
+        type=at_least(0, MAX_SHARDS - 1),
+        default=_D.shard,
+        metavar="K",
+        help="this replay's shard of a sharded run: its keys end in K (default: the run's only replay; "
+        "the actors and the learner take --replay-shards)",
+    )
     ServiceConfig.add_arguments(p, _D.service)
     p.set_defaults(func=_replay)
 

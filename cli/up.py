@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from cli.args import at_least
+from common.wire.topics import MAX_SHARDS
 from services.config import DEVICES
 from services.launcher.config import UpConfig
 
@@ -84,6 +85,13 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--device", default=_D.device, choices=DEVICES, help="the learner's device")
     p.add_argument("--seed", type=at_least(0), default=_D.seed, help="actor i acts with seed SEED+i")
+    p.add_argument(
+        "--replay-shards",
+        type=at_least(1, MAX_SHARDS),
+        default=_D.replay_shards,
+        metavar="N",
+        help="replay processes, the actors spread over them by run id (default 1; docs/services.md)",
+    )
     p.add_argument(
         "--no-learner",
         dest="learn",

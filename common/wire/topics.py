@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import zlib
+
 ROOT = "inet"
 
 _FORBIDDEN = frozenset("*$/#?")
@@ -25,9 +27,41 @@ def _key(run: str, *chunks: str) -> str:
     return "/".join((ROOT, name("run", run), *chunks))
 
 
-def transitions(run: str) -> str:
-    """Actors publish TransitionBatch here (reliable); the replay subscribes."""
-    return _key(run, "transitions")
+MAX_SHARDS = 64
+"""Replay shards a run may have: a shard is a process, and the learner asks each of them every step."""
+
+
+def shard_chunk(shard: int) -> str:
+    """A replay shard's index as a key chunk (0 .. MAX_SHARDS - 1).
+
+    Raises:
+        ValueError: not an int in that range.
+    """
+    if type(shard) is not int or not 0 <= shard < MAX_SHARDS:
+        raise ValueError(f"a replay shard is an int in 0..{MAX_SHARDS - 1}, got {shard!r}")
+    return str(shard)
+
+
+def shard_of(actor_run_id: str, shards: int) -> int | None:
+    """The replay shard an actor sends to: None for an unsharded run (one replay), else a stable hash.
+
+    Keyed by the actor's run id (crc32, the same in every process), so one actor's batches and their
+    resends all reach one shard, and the actors spread over the shards.
+
+    Raises:
+        ValueError: shards outside 1..MAX_SHARDS.
+    """
+    if type(shards) is not int or not 1 <= shards <= MAX_SHARDS:
+        raise ValueError(f"replay shards must be an int in 1..{MAX_SHARDS}, got {shards!r}")
+    return None if shards == 1 else zlib.crc32(actor_run_id.encode()) % shards
+
+
+def transitions(run: str, shard: int | None = None) -> str:
+    """Actors publish TransitionBatch here (reliable); the replay (of that shard) subscribes.
+
+    An unsharded run's key has no shard chunk: `inet/<run>/transitions`; shard k's is `.../transitions/k`.
+    """
+    return _key(run, "transitions") if shard is None else _key(run, "transitions", shard_chunk(shard))
 
 
 def acks(run: str, actor_run_id: str) -> str:
@@ -50,9 +84,14 @@ def weights_latest(run: str) -> str:
     return _key(run, "weights", "latest")
 
 
-def sample(run: str) -> str:
-    """Queryable (the replay): answers a SampleRequest with a SampleBatch."""
-    return _key(run, "replay", "sample")
+def sample(run: str, shard: int | None = None) -> str:
+    """Queryable (the replay of that shard): answers a SampleRequest with a SampleBatch.
+
+    `inet/<run>/replay/sample` unsharded; shard k's is `.../replay/sample/k`.
+    """
+    return (
+        _key(run, "replay", "sample") if shard is None else _key(run, "replay", "sample", shard_chunk(shard))
+    )
 
 
 def eval_reports(run: str) -> str:

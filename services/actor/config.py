@@ -29,6 +29,8 @@ class ActorConfig:
         seed: the episode seed (None: a random one at start).
         device: where the policy runs (cpu or cuda).
         threads: torch threads.
+        replay_shards: the run's replay shards; the actor sends to the one its run id hashes to
+            (`topics.shard_of`; 1: the run's only replay).
         service: status lines and /metrics.
     """
 
@@ -45,6 +47,7 @@ class ActorConfig:
     seed: int | None = None
     device: str = "cpu"
     threads: int = 1
+    replay_shards: int = 1
     service: ServiceConfig = ServiceConfig(metrics_port=9105)
 
     @classmethod

@@ -47,7 +47,14 @@ def run(config: ActorConfig) -> None:
         metrics = ActorMetrics()
         with Host(config.bus, config.service, metrics.registry) as host:
             service = host.closing(
-                ActorService(host.bus, run_name, core, metrics=metrics, credentials=host.credentials)
+                ActorService(
+                    host.bus,
+                    run_name,
+                    core,
+                    metrics=metrics,
+                    credentials=host.credentials,
+                    replay_shards=config.replay_shards,
+                )
             )
             print(
                 f"actor {actor_run_id}: run {run_name!r}, {train.dataset}, {envs} envs, "

@@ -41,6 +41,8 @@ class ActorService:
         max_bytes: the decode limit for weights (larger ones are refused as `too_large`).
         credentials: signs the batches; with trusted keys, acks must be the replay's and weights the
             learner's (others are refused as `unsigned`, `bad_signature` or `wrong_signer`).
+        replay_shards: the run's replay shards; batches (and their resends) go to the shard the
+            actor's run id hashes to (`topics.shard_of`).
     """
 
     def __init__(
@@ -54,6 +56,7 @@ class ActorService:
         wait: float = 0.05,
         max_bytes: int = WEIGHTS_MAX_BYTES,
         credentials: Credentials = UNAUTHENTICATED,
+        replay_shards: int = 1,
     ) -> None:
         self.bus = bus
         self.run = run
@@ -72,6 +75,8 @@ class ActorService:
         self._dropped: dict[str, int] = {}
         """The outbox's dropped-row counts already exported."""
         actor = core.outbox.actor_run_id
+        self.shard = topics.shard_of(actor, replay_shards)
+        self._transitions = topics.transitions(run, self.shard)
         self._handles: list[Handle] = [
             bus.subscribe(topics.acks(run, actor), self._on_ack),
             bus.subscribe(topics.weights(run), self._on_weights),
@@ -129,10 +134,10 @@ class ActorService:
         self._apply()
         tick = self.core.tick(now)
         for batch in tick.batches:
-            self.bus.publish(topics.transitions(self.run), self.credentials.seal(batch), reliable=True)
+            self.bus.publish(self._transitions, self.credentials.seal(batch), reliable=True)
             self.metrics.batches.labels("sent").inc()
         for batch in self.core.outbox.due(now):
-            self.bus.publish(topics.transitions(self.run), self.credentials.seal(batch), reliable=True)
+            self.bus.publish(self._transitions, self.credentials.seal(batch), reliable=True)
             self.metrics.batches.labels("resent").inc()
         self._count(tick.steps)
         if tick.steps:

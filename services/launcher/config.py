@@ -35,6 +35,8 @@ class UpConfig:
         eval_episodes: test episodes per evaluation.
         device: the learner's device ("auto": CUDA when there is one).
         seed: actor i acts with seed `seed + i`.
+        replay_shards: replay processes (1: one replay, on the unsharded keys; N: replay0 .. replayN-1,
+            each actor sending to one, the learner asking all; docs/services.md "Replay shards").
         learn: start the learner and the evaluator (False: the router, the replay and the actors
             only, for measuring them alone: `bench.pipeline --learner none`).
         extra: config fields to replace per service ("learner", "actor", ...), for experiments, e.g.
@@ -56,6 +58,7 @@ class UpConfig:
     eval_episodes: int = EvaluatorConfig.episodes
     device: str = LearnerConfig.device
     seed: int = 0
+    replay_shards: int = 1
     learn: bool = field(default=True, metadata=flag("--no-learner"))
     extra: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 

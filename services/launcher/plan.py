@@ -9,6 +9,7 @@ from typing import TypeVar
 
 from common.train.config import train_preset
 from common.wire.signing import TRUSTED_FILE
+from common.wire.topics import MAX_SHARDS
 from services.actor.config import ActorConfig
 from services.config import BusConfig, ServiceConfig
 from services.evaluator.config import EvaluatorConfig
@@ -55,7 +56,7 @@ class Process:
 
 
 def plan(config: UpConfig) -> list[Process]:
-    """The router first, then the replay, the learner, the evaluator and the actors, in start order.
+    """The router first, then the replay (or its shards), the learner, the evaluator and the actors.
 
     Every service gets the services' defaults but for its bus (the router on 127.0.0.1, its own
     signing key and the run's trusted keys in `out/keys`, which the launcher makes), its folder
@@ -66,6 +67,8 @@ def plan(config: UpConfig) -> list[Process]:
     preset = train_preset(config.preset)  # an unknown preset fails here, before anything starts
     if config.actors < 1:
         raise ValueError(f"need at least one actor, got {config.actors}")
+    if not 1 <= config.replay_shards <= MAX_SHARDS:
+        raise ValueError(f"replay shards must be in 1..{MAX_SHARDS}, got {config.replay_shards}")
     out, logs = config.out, config.out / "logs"
     endpoint = f"tcp/{HOST}:{config.router_port}"
     keys = out / KEYS
@@ -78,7 +81,8 @@ def plan(config: UpConfig) -> list[Process]:
             trusted_keys=keys / TRUSTED_FILE,
         )
 
-    def service(index: int) -> ServiceConfig:  # replay 0, learner 1, evaluator 2, actor i 3 + i
+    def service(index: int) -> ServiceConfig:
+        # replay (shard 0) 0, learner 1, evaluator 2, actor i 3 + i, then replay shards 1, 2, ...
         return ServiceConfig(metrics_port=config.metrics_base + index)
 
     def extra(role: str, service_config: _S) -> _S:
@@ -94,6 +98,7 @@ def plan(config: UpConfig) -> list[Process]:
                 alpha=config.alpha,
                 name=f"actor{i}",
                 seed=config.seed + i,
+                replay_shards=config.replay_shards,
                 service=service(3 + i),
             ),
         )
@@ -104,7 +109,7 @@ def plan(config: UpConfig) -> list[Process]:
     replay = ReplayConfig(
         bus=bus("replay"),
         folder=out / "replay",
-        capacity=preset.replay_size,
+        capacity=preset.replay_size // config.replay_shards,
         samples_per_insert=ratio if ratio > 0 else None,
         min_size=config.min_size,
         tolerance=math.ceil(4 * max(ratio * actor_batch, preset.batch_size))
@@ -112,12 +117,29 @@ def plan(config: UpConfig) -> list[Process]:
         else ReplayConfig.tolerance,
         service=service(0),
     )
+    replays = [("replay", replay)]
+    if config.replay_shards > 1:  # each its own name, key, journal and port; the capacity split
+        replays = [
+            (
+                f"replay{k}",
+                replace(
+                    replay,
+                    bus=bus(f"replay{k}"),
+                    folder=out / "replay" / str(k),
+                    name=f"replay{k}",
+                    shard=k,
+                    service=service(0 if k == 0 else 2 + config.actors + k),
+                ),
+            )
+            for k in range(config.replay_shards)
+        ]
     learner = LearnerConfig(
         bus=bus("learner"),
         folder=out / "learner",
         preset=config.preset,
         device=config.device,
         publish_every=config.publish_every,
+        replay_shards=config.replay_shards,
         service=service(1),
     )
     evaluator = EvaluatorConfig(
@@ -130,7 +152,7 @@ def plan(config: UpConfig) -> list[Process]:
     )
     return [
         Process("router", extra("router", RouterConfig(listen=(endpoint,))), logs / "router.log"),
-        Process("replay", extra("replay", replay), logs / "replay.log"),
+        *(Process(name, extra("replay", shard), logs / f"{name}.log") for name, shard in replays),
         *(
             [
                 Process("learner", extra("learner", learner), logs / "learner.log"),

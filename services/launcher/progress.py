@@ -36,6 +36,12 @@ def total(samples: Samples, name: str, **labels: str) -> float | None:
     return sum(values) if values else None
 
 
+def _summed(scrapes: list[Samples], name: str) -> float | None:
+    """`total` over several services (the replay's shards); None when none reports it."""
+    values = [found for found in (total(s, name) for s in scrapes) if found is not None]
+    return sum(values) if values else None
+
+
 @dataclass
 class Progress:
     """Folds successive scrapes of every service into rates and one line."""
@@ -46,11 +52,12 @@ class Progress:
     def figures(self, scrapes: Mapping[str, Samples]) -> dict[str, float]:
         """The run's headline figures from one scrape of each service (name -> samples)."""
         actors = [s for name, s in scrapes.items() if name.startswith("actor")]
-        replay, learner, evaluator = (scrapes.get(n, {}) for n in ("replay", "learner", "evaluator"))
+        replays = [s for name, s in scrapes.items() if name.startswith("replay")]  # one, or its shards
+        learner, evaluator = (scrapes.get(n, {}) for n in ("learner", "evaluator"))
         found: dict[str, float | None] = {
             "env_steps": sum(total(s, "inet_actor_env_steps_total") or 0.0 for s in actors),
-            "replay_size": total(replay, "inet_replay_size"),
-            "inserted": total(replay, "inet_replay_inserts_total"),
+            "replay_size": _summed(replays, "inet_replay_size"),
+            "inserted": _summed(replays, "inet_replay_inserts_total"),
             "train_steps": total(learner, "inet_learner_train_steps_total"),
             "samples": total(learner, "inet_learner_samples_total"),
             "policy_version": total(learner, "inet_learner_policy_version"),

@@ -28,6 +28,7 @@ class LearnerConfig:
         name: this instance's name.
         threads: torch CPU threads (more oversubscribe shared cores; raise it on a box of its own).
         compile: compile the training forward with `torch.compile` (`LearnerCore`'s flag, docs/gpu.md).
+        replay_shards: the run's replay shards; each step asks every one for its share of the batch.
         service: status lines and /metrics.
     """
 
@@ -43,6 +44,7 @@ class LearnerConfig:
     name: str = "learner"
     threads: int = 1
     compile: bool = False
+    replay_shards: int = 1
     service: ServiceConfig = ServiceConfig(metrics_port=9103)
 
     @classmethod

@@ -48,6 +48,7 @@ def run(config: LearnerConfig) -> None:
                 metrics=metrics,
                 probe=probe,
                 credentials=host.credentials,
+                replay_shards=config.replay_shards,
             )
         )
         state = f"resumed at step {core.train_steps}" if core.resumed else "fresh"

@@ -7,6 +7,8 @@ import logging
 import re
 import threading
 import time
+from concurrent import futures
+from concurrent.futures import ThreadPoolExecutor
 
 from common.errors import WireError
 from common.policy.network import HEADS
@@ -19,6 +21,7 @@ from common.wire.codec import excerpt
 from common.wire.messages import SampleBatch, SampleRequest, WeightsAnnouncement
 from common.wire.signing import UNAUTHENTICATED, Credentials
 from services.host import Rejections
+from services.learner import shards
 from services.learner.config import LOG
 from services.learner.metrics import LOSS_HEADS, LearnerMetrics
 
@@ -33,11 +36,18 @@ MAX_ACTORS = 4096
 RATE_WINDOW = 5.0
 """Seconds over which inet_learner_samples_per_second is measured."""
 
+TRIAL_GRACE = 0.25
+"""Seconds a round waits for a replay shard on trial (it gave nothing last time) once another answered."""
+
+LONGEST_REST = 30.0
+"""Seconds a replay shard that keeps giving nothing rests at most between trials (`shards.Rests`)."""
+
 
 class LearnerService:
     """Asks the replay for batches, trains on them, and publishes weights, over any `Bus`.
 
-    Each round queries `inet/<run>/replay/sample` with a SampleRequest of `batch_size`; a reply that
+    Each round queries `inet/<run>/replay/sample` with a SampleRequest of `batch_size` (a sharded
+    run: every shard at once, `shards.split` of it each, the answers merged); a reply that
     does not decode or cannot be trained on is counted in `rejected[reason]` and logged, and no reply
     (the replay is away, empty or rate-limited) means waiting `backoff` seconds, doubling up to
     `max_backoff`, then asking again. Every `publish_every` steps (and once at the start) the weights
@@ -57,6 +67,10 @@ class LearnerService:
         probe: measured at each publication into `heldout` and inet_learner_heldout_accuracy{head}.
         credentials: signs the weights and the sample requests; with trusted keys, sample replies
             must be the replay's.
+        replay_shards: the run's replay shards (1: the run's only replay, on the unsharded key). A
+            round trains on what the shards that answered sent; a shard that gave nothing rests
+            (`shards.Rests`) and, on trial again, holds a round for TRIAL_GRACE at most, so one that
+            is away or empty costs the run its share of the data, not its pace.
     """
 
     def __init__(
@@ -73,6 +87,7 @@ class LearnerService:
         metrics: LearnerMetrics | None = None,
         probe: HeldOutProbe | None = None,
         credentials: Credentials = UNAUTHENTICATED,
+        replay_shards: int = 1,
     ) -> None:
         self.bus = bus
         self.run = run
@@ -98,6 +113,14 @@ class LearnerService:
         self._sums: dict[str, list[float]] = {}
         """name -> [sum, steps that reported it] of the losses and accuracies since the last publication."""
         self._frames = 0
+        self.replay_shards = replay_shards
+        topics.shard_of("", replay_shards)  # the count's check: a ValueError before anything is declared
+        self._inserted: dict[int | None, int] = {}
+        """Each shard's last `inserted_total` (their sum is the run's frames)."""
+        self._rounds = 0
+        # Twice the shards: a query left running past its trial's grace must not delay the others.
+        self._asking = ThreadPoolExecutor(2 * replay_shards, "learner-sample") if replay_shards > 1 else None
+        self._rests = shards.Rests(replay_shards, backoff, LONGEST_REST)
         self._started = time.monotonic()
         self.heldout: dict[str, float] = {}
         """The held-out probe's figures at the last publication (heldout/loss, heldout/accuracy/HEAD)."""
@@ -155,7 +178,7 @@ class LearnerService:
                 int(figures["skipped_rows"]),
             )
         self._export(figures, len(batch.transitions))
-        self._frames = batch.inserted_total
+        self._frames = sum(self._inserted.values())
         if self.core.should_publish:
             self._publish()
         if self.core.should_checkpoint:
@@ -163,20 +186,48 @@ class LearnerService:
         return True
 
     def _fetch(self) -> SampleBatch | None:
-        request = self.credentials.seal(SampleRequest(self.core.learner_run_id, self.batch_size))
-        replies = self.bus.query(topics.sample(self.run), request, timeout=self.query_timeout)
-        self.why = "no sample batch came back (no replay, or one below its minimum size or holding the rate)"
+        """One round's batch: the only replay's answer, or the answering shards' merged; None if none."""
+        self._rounds += 1
+        if self._asking is None:
+            batch, self.why = self._ask(None, self.batch_size)
+            return batch
+        asking = self._rests.asked(time.monotonic())
+        counts = shards.split(self.batch_size, len(asking), offset=self._rounds)
+        pending = {s: self._asking.submit(self._ask, s, n) for s, n in zip(asking, counts, strict=True) if n}
+        steady = [f for s, f in pending.items() if not self._rests.on_trial(s)]
+        futures.wait(steady)  # each within the query timeout
+        # A shard that gave nothing last time holds the round only for the grace, if another answered.
+        futures.wait(pending.values(), timeout=TRIAL_GRACE if steady else None)
+        got, whys, now = [], [], time.monotonic()
+        for s, future in pending.items():
+            batch, why = future.result() if future.done() else (None, "no answer within its trial's grace")
+            self._rests.answered(s, batch is not None, now)
+            if batch is None:
+                whys.append(f"shard {s}: {why}")
+            else:
+                got.append(batch)
+        if not got:
+            self.why = "; ".join(whys)
+            return None
+        return shards.merge(got, sum(self._inserted.values()))
+
+    def _ask(self, shard: int | None, count: int) -> tuple[SampleBatch | None, str]:
+        """One replay's answer to `count` (None and why, when there is none to train on)."""
+        request = self.credentials.seal(SampleRequest(self.core.learner_run_id, count))
+        replies = self.bus.query(topics.sample(self.run, shard), request, timeout=self.query_timeout)
+        why = "no sample batch came back (no replay, or one below its minimum size or holding the rate)"
         for reply in replies:
             try:
                 batch = self.credentials.open(reply, SampleBatch, "replay")[0]
             except WireError as exc:
                 self.rejected.record(exc.reason, "rejected a sample reply: %s", exc)
-                self.why = f"a sample reply was rejected ({exc.reason})"
+                why = f"a sample reply was rejected ({exc.reason})"
                 continue
             if batch.transitions:
-                return batch
-            self.why = "the replay holds no transitions yet"
-        return None
+                self._inserted[shard] = batch.inserted_total
+                return batch, why
+            why = "the replay holds no transitions yet"
+        return None, why
 
     def _blocked(self, seconds: float) -> None:
         self.blocked_seconds += seconds
@@ -272,5 +323,7 @@ class LearnerService:
     def close(self) -> None:
         """Checkpoint, then undeclare everything (call once the loop has stopped)."""
         self.core.save()
+        if self._asking is not None:
+            self._asking.shutdown()
         for handle in self._handles:
             handle.close()

@@ -27,6 +27,7 @@ class ReplayConfig:
         tolerance: samples either side may run ahead (with a rate limit).
         max_sample: the most transitions one sample request may ask for; more is refused.
         name: this instance's name.
+        shard: this replay's shard of a sharded run (0 .. shards - 1; None: the run's only replay).
         service: status lines and /metrics.
     """
 
@@ -40,6 +41,7 @@ class ReplayConfig:
     tolerance: int = 256
     max_sample: int = MAX_SAMPLE
     name: str = "replay"
+    shard: int | None = None
     service: ServiceConfig = ServiceConfig(metrics_port=9102)
 
     @classmethod

@@ -28,13 +28,16 @@ def run(config: ReplayConfig) -> None:
                 run_name,
                 core,
                 name=name,
+                shard=config.shard,
                 metrics=metrics,
                 max_sample=config.max_sample,
                 credentials=host.credentials,
             )
         )
+        shard = "" if config.shard is None else f", shard {config.shard}"
         print(
-            f"replay {name}: run {run_name!r}, {len(core.store)} transitions restored from {config.folder} "
+            f"replay {name}: run {run_name!r}{shard}, "
+            f"{len(core.store)} transitions restored from {config.folder} "
             f"({core.quarantined} journal records quarantined), capacity {config.capacity}, {host.connected}",
             flush=True,
         )

@@ -43,6 +43,8 @@ class ReplayService:
         run: the training run's name (the key prefix).
         core: the store, journal and limiter.
         name: this replay instance's name (its liveliness token).
+        shard: which replay shard of a sharded run it is (its keys end in it); None: the run's only
+            replay (docs/services.md, "Replay shards").
         sample_timeout: seconds a sample query waits for the rate limiter.
         insert_timeout: seconds an insert waits for the rate limiter before it is left unacknowledged.
         queue_size: decoded batches waiting for the insert worker.
@@ -59,6 +61,7 @@ class ReplayService:
         core: ReplayCore,
         *,
         name: str = "replay",
+        shard: int | None = None,
         sample_timeout: float = 10.0,
         insert_timeout: float = 10.0,
         seed: int = 0,
@@ -92,8 +95,8 @@ class ReplayService:
         self._worker = threading.Thread(target=self._insert_loop, name="replay-inserts", daemon=True)
         self._worker.start()
         self._handles: list[Handle] = [
-            bus.subscribe(topics.transitions(run), self._on_transitions),
-            bus.declare_queryable(topics.sample(run), self._on_sample),
+            bus.subscribe(topics.transitions(run, shard), self._on_transitions),
+            bus.declare_queryable(topics.sample(run, shard), self._on_sample),
             bus.declare_token(topics.liveliness(run, "replay", name)),
         ]
 

@@ -38,6 +38,7 @@ def test_the_flags_reach_the_actor(monkeypatch: pytest.MonkeyPatch) -> None:
         ([*BUS, "--preset", "nope"], "nope"),
         ([*BUS, "--name", "a/b"], "--name: actor name 'a/b' may not contain '/'"),
         ([*BUS, "--status-every", "0"], "--status-every must be > 0"),
+        ([*BUS, "--replay-shards", "65"], "--replay-shards: must be an integer in 1..64, got 65"),
     ],
 )
 def test_bad_input_is_a_clear_error(

@@ -276,6 +276,14 @@ def test_a_rack_router_relays_to_the_core_and_checks_its_own_clients(
     assert at_core.wait_for(b"transitions") and at_core.wait_for(b"weights") and at_rack.wait_for(b"ack")
     time.sleep(0.5)
     assert b"forged" not in at_core.payloads
+    # A sharded run's keys pass the same rules: shard 1's transitions and its sample queryable.
+    shard = Inbox()
+    replay.subscribe(topics.transitions(RUN, 1), shard)
+    replay.declare_queryable(topics.sample(RUN, 1), lambda payload: b"from shard 1")
+    wait_matched(actor, topics.transitions(RUN, 1))
+    actor.publish(topics.transitions(RUN, 1), b"to shard 1")
+    assert shard.wait_for(b"to shard 1")
+    assert learner.query(topics.sample(RUN, 1), timeout=5) == [b"from shard 1"]
     for bus in (actor, learner, evaluator, replay):
         bus.close()
     for router in processes:

@@ -1,4 +1,4 @@
-"""`instructionet up` end to end, rate limiter on: weights advance, every transition once, evals replay."""
+"""`instructionet up` end to end, 2 replay shards, limiter on: weights advance, transitions once, evals."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from mcap.reader import make_reader
 from cli import main
 from common.wire.codec import decode
 from common.wire.messages import Transition
+from common.wire.topics import shard_of
 from services.launcher.progress import scrape, total
 from services.replay.core import ReplayCore
 from tests.helpers import command, follow, free_port
@@ -34,7 +35,7 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
     up = command(
         "up", "--out", str(out), "--actors", "2", "--envs", "2", "--router-port", str(free_port()),
         "--metrics-base", str(base), "--min-size", "64", "--publish-every", "1",
-        "--eval-every", "2", "--eval-episodes", "1",
+        "--eval-every", "2", "--eval-episodes", "1", "--replay-shards", "2",
     )  # fmt: skip
     output = follow(up)
     try:
@@ -51,7 +52,7 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
             time.sleep(1)
         exports = {
             name: urllib.request.urlopen(f"http://127.0.0.1:{base + i}/metrics", timeout=5).read()
-            for i, name in enumerate(["replay", "learner", "evaluator", "actor0", "actor1"])
+            for i, name in enumerate(["replay0", "learner", "evaluator", "actor0", "actor1", "replay1"])
         }
         alive = _metric(learner, "inet_actors_alive")
         acked = [_metric(url, "inet_actor_batches_total", result="acked") for url in actors]
@@ -74,20 +75,24 @@ def test_up_trains_evaluates_and_stores_every_transition_exactly_once(tmp_path: 
     lines = [json.loads(line) for line in (out / "learner" / "log.jsonl").read_text().splitlines()]
     assert len(lines) >= 3 and "heldout/accuracy/mode" in lines[-1] and "loss/color" in lines[-1]
     ports = json.loads((out / "ports.json").read_text())
-    assert set(ports["metrics"]) == {"replay", "learner", "evaluator", "actor0", "actor1"}
+    assert set(ports["metrics"]) == {"replay0", "replay1", "learner", "evaluator", "actor0", "actor1"}
 
-    # Every transition an actor sent is in the replay once: per actor run, whole batches from seq 0
-    # with no gaps, no (episode, step) twice, and at least every batch the actor saw acknowledged.
-    core = ReplayCore(out / "replay", capacity=1 << 20)
-    held = core.store.state()["transitions"]
-    core.close()
+    # Every transition an actor sent is in its shard's replay once: per actor run, whole batches from
+    # seq 0 with no gaps, no (episode, step) twice, and at least every batch the actor saw acknowledged.
     by_source: Counter[str] = Counter()
     steps = set()
-    for source, blob in held:
-        t = decode(blob, Transition)
-        steps.add((source, t.episode_id, t.index))
-        by_source[source] += 1
-    assert len(steps) == len(held) and len(by_source) == 2
+    held = 0
+    for shard in (0, 1):
+        core = ReplayCore(out / "replay" / str(shard), capacity=1 << 20)
+        rows = core.store.state()["transitions"]
+        core.close()
+        held += len(rows)
+        for source, blob in rows:
+            assert shard_of(source, 2) == shard  # an actor's batches all reach the shard it hashes to
+            t = decode(blob, Transition)
+            steps.add((source, t.episode_id, t.index))
+            by_source[source] += 1
+    assert len(steps) == held and len(by_source) == 2
     for count, acked_batches in zip(sorted(by_source.values()), sorted(acked), strict=True):
         assert count % 64 == 0 and count >= 64 * acked_batches
 

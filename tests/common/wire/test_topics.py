@@ -56,3 +56,33 @@ def test_liveliness_keys_parse_back() -> None:
     ):
         with pytest.raises(ValueError, match="not a liveliness key"):
             topics.parse_liveliness("r1", key)
+
+
+def test_a_sharded_run_keys_each_replay_shard_by_its_index() -> None:
+    assert topics.transitions("r1", 0) == "inet/r1/transitions/0"
+    assert topics.transitions("r1", 63) == "inet/r1/transitions/63"
+    assert topics.sample("r1", 2) == "inet/r1/replay/sample/2"
+    assert not key_matches(topics.transitions("r1"), topics.transitions("r1", 0))  # shards never overhear
+    assert not key_matches(topics.sample("r1", 0), topics.sample("r1", 1))
+    assert topics.kind(topics.transitions("r1", 3)) == "transitions"
+    assert topics.kind(topics.sample("r1", 3)) == "sample"
+
+
+@pytest.mark.parametrize("bad", [-1, 64, True, 1.0, "1"])
+def test_a_shard_outside_the_range_is_refused(bad: object) -> None:
+    with pytest.raises(ValueError, match="replay shard is an int in 0..63"):
+        topics.transitions("r1", bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="replay shard is an int in 0..63"):
+        topics.sample("r1", bad)  # type: ignore[arg-type]
+
+
+def test_actors_spread_over_the_shards_and_keep_theirs() -> None:
+    ids = [f"actor{i}-{i * 7919:08x}" for i in range(400)]
+    assert {topics.shard_of(i, 1) for i in ids} == {None}  # unsharded: today's keys
+    found = [topics.shard_of(i, 4) for i in ids]
+    assert found == [topics.shard_of(i, 4) for i in ids]  # stable (crc32, not Python's salted hash)
+    assert all(60 <= found.count(shard) <= 140 for shard in range(4))
+    assert topics.shard_of("actor0-0000abcd", 4) == 2  # the same in every process and release
+    for bad in (0, 65, True):
+        with pytest.raises(ValueError, match="replay shards must be an int in 1..64"):
+            topics.shard_of("a-1", bad)  # type: ignore[arg-type]

@@ -134,3 +134,28 @@ def test_a_liveliness_token_announces_the_actor_while_it_runs() -> None:
         (topics.liveliness(RUN, "actor", "actor-t"), True),
         (topics.liveliness(RUN, "actor", "actor-t"), False),
     ]
+
+
+def test_actors_of_a_sharded_run_send_to_the_shard_their_run_id_hashes_to(tmp_path: Path) -> None:
+    network = InProcessNetwork()
+    shards = [
+        ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path / str(k), 1000), name=f"r{k}", shard=k)
+        for k in range(2)
+    ]
+    names = ("actor-d", "actor-a")  # crc32 sends them to shards 1 and 0
+    actors = [
+        ActorService(InProcessBus(network), RUN, _core(name), weights_timeout=0.1, replay_shards=2)
+        for name in names
+    ]
+    assert [a.shard for a in actors] == [topics.shard_of(name, 2) for name in names] == [1, 0]
+    for _ in range(4):  # 8 steps each: 2 batches each
+        for actor in actors:
+            actor.step()
+    _until(lambda: [s.acked for s in shards] == [2, 2])
+    assert ("actor-d", 1) in shards[1].core.seen and ("actor-d", 0) not in shards[0].core.seen
+    assert ("actor-a", 1) in shards[0].core.seen and ("actor-a", 0) not in shards[1].core.seen
+    for actor in actors:
+        actor.step()  # takes its acks
+        assert actor.core.outbox.acked == 2 and len(actor.core.outbox) == 0
+    for service in (*shards, *actors):
+        service.close()

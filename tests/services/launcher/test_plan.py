@@ -78,11 +78,35 @@ def test_the_replay_tolerance_covers_the_actors_batches(tmp_path: Path) -> None:
     assert isinstance(bigger, ReplayConfig) and bigger.tolerance == math.ceil(4 * ratio * 4096)
 
 
+def test_a_sharded_plan_starts_a_replay_per_shard_and_tells_the_actors_and_the_learner(
+    tmp_path: Path,
+) -> None:
+    processes = plan(UpConfig(out=tmp_path, actors=2, replay_shards=3, metrics_base=8000))
+    names = [p.name for p in processes]
+    assert names == ["router", "replay0", "replay1", "replay2", "learner", "evaluator", "actor0", "actor1"]
+    parser = build_parser()
+    make_keys(tmp_path / "keys", names[1:])
+    parsed = {p.name: parser.parse_args(to_argv(p.config)) for p in processes}
+    for process in processes:
+        assert type(process.config).from_args(parsed[process.name]) == process.config
+    assert [parsed[f"replay{k}"].shard for k in range(3)] == [0, 1, 2]
+    assert [parsed[f"replay{k}"].dir for k in range(3)] == [tmp_path / "replay" / str(k) for k in range(3)]
+    capacity = train_preset("rc2-cpu").replay_size // 3
+    assert {parsed[f"replay{k}"].capacity for k in range(3)} == {capacity}  # the run's, split
+    assert {parsed[n].replay_shards for n in ("learner", "actor0", "actor1")} == {3}
+    ports = [p.metrics_port for p in processes[1:]]
+    assert ports == [8000, 8005, 8006, 8001, 8002, 8003, 8004] and len(set(ports)) == len(ports)
+    (only,) = [p for p in plan(UpConfig(out=tmp_path)) if p.role == "replay"]
+    assert only.name == "replay" and isinstance(only.config, ReplayConfig) and only.config.shard is None
+
+
 def test_bad_plans_are_refused_before_anything_starts(tmp_path: Path) -> None:
     with pytest.raises(TrainConfigError, match="unknown training preset"):
         plan(UpConfig(out=tmp_path, preset="rc99"))
     with pytest.raises(ValueError, match="at least one actor"):
         plan(UpConfig(out=tmp_path, actors=0))
+    with pytest.raises(ValueError, match="replay shards must be in 1..64"):
+        plan(UpConfig(out=tmp_path, replay_shards=0))
 
 
 def test_a_port_in_use_is_named_and_nothing_starts(tmp_path: Path) -> None:
@@ -104,4 +128,5 @@ def test_the_command_refuses_bad_values_with_an_error_line(
     fails(["up", "--actors", "0", "--out", out], capsys, "--actors", "1..64")
     fails(["up", "--alpha", "1.5", "--out", out], capsys, "--alpha", "[0, 1]")
     fails(["up", "--run", "a/b", "--out", out], capsys, "--run", "'/'")
+    fails(["up", "--replay-shards", "65", "--out", out], capsys, "--replay-shards", "1..64")
     assert not (tmp_path / "run").exists()

@@ -48,6 +48,16 @@ def test_figures_sum_the_actors_and_the_line_shows_rates() -> None:
     assert "env steps 350 (100/s)" in second and "(320 samples/s)" in second
 
 
+def test_the_replay_figures_sum_its_shards() -> None:
+    scrapes = {
+        "replay0": _samples(inet_replay_size=100, inet_replay_inserts_total=400),
+        "replay1": _samples(inet_replay_size=120, inet_replay_inserts_total=500),
+        "replay2": {},  # not scraped yet
+    }
+    figures = Progress().figures(scrapes)
+    assert figures["replay_size"] == 220 and figures["inserted"] == 900
+
+
 def test_the_line_shows_the_loss_and_the_held_out_accuracies_as_they_move() -> None:
     progress = Progress()
     learner = {

@@ -139,6 +139,10 @@ def test_versions_stay_monotonic_when_the_learner_is_killed_and_restarted(
             "invalid choice: 'tpu'",
         ),
         (
+            ["learner", "--connect", "tcp/127.0.0.1:1", "--dir", "d", "--replay-shards", "0"],
+            "--replay-shards: must be an integer in 1..64, got 0",
+        ),
+        (
             ["learner", "--connect", "tcp/127.0.0.1:1", "--dir", "d", "--status-every", "0"],
             "--status-every must be > 0",
         ),

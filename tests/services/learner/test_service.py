@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -20,6 +21,7 @@ from common.wire import topics
 from common.wire.codec import DEFAULT_MAX_BYTES, decode, encode
 from common.wire.inprocess import InProcessBus, InProcessNetwork
 from common.wire.messages import SampleBatch, SampleRequest, Weights, WeightsAnnouncement
+from services.learner.config import LOG
 from services.learner.service import LearnerService
 from tests.fakes import FakeRenderer
 from tests.helpers import bad_payloads
@@ -45,19 +47,34 @@ def _metrics(service: LearnerService) -> dict[tuple[str, tuple[tuple[str, str], 
 
 
 class FakeReplay:
-    """A replay's sample queryable that answers with the next of `replies`, then with good batches."""
+    """A replay's sample queryable that answers with the next of `replies`, then with good batches.
 
-    def __init__(self, network: InProcessNetwork, sample: Sampler, replies: list[bytes] | None = None):
+    `shard`: the shard's key it answers on (None: the unsharded key); `inserted`: the inserted_total
+    its good batches report (None: the sampler's).
+    """
+
+    def __init__(
+        self,
+        network: InProcessNetwork,
+        sample: Sampler,
+        replies: list[bytes] | None = None,
+        shard: int | None = None,
+        inserted: int | None = None,
+    ):
         self.bus = InProcessBus(network)
         self.sample = sample
         self.replies = list(replies or [])
         self.requests: list[SampleRequest] = []
-        self.bus.declare_queryable(topics.sample(RUN), self._answer)
+        self.inserted = inserted
+        self.bus.declare_queryable(topics.sample(RUN, shard), self._answer)
 
     def _answer(self, payload: bytes) -> bytes:
         request = decode(payload, SampleRequest)
         self.requests.append(request)
-        return self.replies.pop(0) if self.replies else encode(self.sample(request.count))
+        if self.replies:
+            return self.replies.pop(0)
+        batch = self.sample(request.count)
+        return encode(batch if self.inserted is None else replace(batch, inserted_total=self.inserted))
 
 
 @pytest.fixture
@@ -206,3 +223,55 @@ def test_actor_tokens_are_counted_up_to_a_bound(tmp_path: Path, monkeypatch: pyt
     assert _wait(lambda: service.actors_alive == 0)
     service.close()
     observer.close()
+
+
+def test_a_sharded_run_trains_on_every_shards_share(
+    tmp_path: Path, sample: Sampler, serving: Callable[[LearnerService], threading.Event]
+) -> None:
+    network = InProcessNetwork()
+    shards = [FakeReplay(network, sample, shard=k, inserted=100 * (k + 1)) for k in range(2)]
+    unsharded = FakeReplay(network, sample)  # a replay of the unsharded key is not asked
+    core = LearnerCore(train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu", publish_every=2)
+    service = LearnerService(InProcessBus(network), RUN, core, batch_size=5, replay_shards=2)
+    serving(service)
+    assert _wait(lambda: core.train_steps >= 4)
+    service.close()
+    assert core.samples == 5 * core.train_steps  # every step the whole batch, from both shards
+    assert not unsharded.requests
+    for replay in shards:  # 3 and 2 by turns, so neither shard is drawn from more
+        counts = [r.count for r in replay.requests[:4]]
+        assert sorted(counts) == [2, 2, 3, 3] and counts[0] != counts[1]
+    logged = [json.loads(line) for line in (tmp_path / LOG).read_text().splitlines()]
+    assert logged[-1]["frames"] == 100 + 200  # the run's frames: both shards' totals
+
+
+def test_a_shard_that_is_away_costs_its_share_of_the_data_not_the_pace(
+    tmp_path: Path, sample: Sampler, serving: Callable[[LearnerService], threading.Event]
+) -> None:
+    network = InProcessNetwork()
+    up = FakeReplay(network, sample, shard=0)  # shard 1 never started
+    core = LearnerCore(train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu")
+    service = LearnerService(
+        InProcessBus(network), RUN, core, batch_size=4, query_timeout=3.0, backoff=0.2, replay_shards=2
+    )
+    serving(service)
+    start = time.monotonic()
+    assert _wait(lambda: core.train_steps >= 12)
+    took = time.monotonic() - start
+    service.close()
+    # Asked every round, the absent shard would hold each for the 3 s query timeout: 36 s. It rests
+    # instead (0.2, 0.4, 0.8 s, ...), and on trial holds a round for the 0.25 s grace only.
+    assert took < 3.0 * 12 / 2, took
+    assert up.requests[0].count == 2 and {r.count for r in up.requests[1:]} <= {2, 4}
+    assert 4 in {r.count for r in up.requests}  # while shard 1 rests, shard 0 gives the whole batch
+
+
+def test_with_no_shard_answering_the_loop_says_which_did_not(tmp_path: Path) -> None:
+    network = InProcessNetwork()
+    core = LearnerCore(train_preset("rc2-cpu"), tmp_path, preset="rc2-cpu", device="cpu")
+    service = LearnerService(InProcessBus(network), RUN, core, query_timeout=0.1, replay_shards=3)
+    assert not service.round()
+    assert service.why.startswith("shard 0: no sample batch came back") and "shard 2: " in service.why
+    service.close()
+    with pytest.raises(ValueError, match="replay shards must be an int in 1..64"):
+        LearnerService(InProcessBus(network), RUN, core, replay_shards=0)

@@ -109,6 +109,10 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
             ["replay", "--connect", "tcp/127.0.0.1:1", "--dir", "d", "--capacity", "0"],
             "must be an integer >= 1",
         ),
+        (
+            ["replay", "--connect", "tcp/127.0.0.1:1", "--dir", "d", "--shard", "64"],
+            "--shard: must be an integer in 0..63, got 64",
+        ),
     ],
 )
 def test_bad_input_is_a_clear_error(

@@ -231,3 +231,26 @@ def test_a_batch_with_one_bad_row_is_refused_whole_and_its_actor_sees_it_unacked
     assert (len(outbox), outbox.acked, len(service.core.store)) == (0, 1, 8)
     service.close()
     actor.close()
+
+
+def test_a_shard_hears_and_serves_on_its_own_keys_only(tmp_path: Path, steps: list[Step]) -> None:
+    network = InProcessNetwork()
+    shards = [
+        ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path / str(k), 100), name=f"r{k}", shard=k)
+        for k in range(2)
+    ]
+    actor = InProcessBus(network)
+    acks: list[Ack] = []
+    actor.subscribe(topics.acks(RUN, "actor-a"), lambda key, payload: acks.append(decode(payload, Ack)))
+    actor.publish(topics.transitions(RUN, 1), encode(batch_from_steps("actor-a", 0, steps[:4])))
+    actor.publish(topics.transitions(RUN), encode(batch_from_steps("actor-a", 1, steps[4:8])))  # no one's
+    _wait(lambda: len(acks) == 1)
+    time.sleep(0.1)
+    assert [(a.seq, a.accepted) for a in acks] == [(0, 4)]
+    assert [len(s.core.store) for s in shards] == [0, 4]
+    (reply,) = actor.query(topics.sample(RUN, 1), encode(SampleRequest("learner", 2)), timeout=5)
+    assert decode(reply, SampleBatch).replay_size == 4
+    assert actor.query(topics.sample(RUN), encode(SampleRequest("learner", 2)), timeout=0.5) == []
+    for service in shards:
+        service.close()
+    actor.close()
