@@ -191,19 +191,23 @@ class LearnerService:
         if self._asking is None:
             batch, self.why = self._ask(None, self.batch_size)
             return batch
-        asking = self._rests.asked(time.monotonic())
-        counts = shards.split(self.batch_size, len(asking), offset=self._rounds)
-        pending = {s: self._asking.submit(self._ask, s, n) for s, n in zip(asking, counts, strict=True) if n}
-        steady = [f for s, f in pending.items() if not self._rests.on_trial(s)]
+        return self._fetch_shards(self._asking)
+
+    def _fetch_shards(self, asking: ThreadPoolExecutor) -> SampleBatch | None:
+        """Every shard not resting asked at once for its share; the answers merged (None if none)."""
+        ask = self._rests.asked(time.monotonic())
+        counts = shards.split(self.batch_size, len(ask), offset=self._rounds)
+        pending = {s: asking.submit(self._ask, s, n) for s, n in zip(ask, counts, strict=True) if n}
+        steady = [future for shard, future in pending.items() if not self._rests.on_trial(shard)]
         futures.wait(steady)  # each within the query timeout
         # A shard that gave nothing last time holds the round only for the grace, if another answered.
         futures.wait(pending.values(), timeout=TRIAL_GRACE if steady else None)
         got, whys, now = [], [], time.monotonic()
-        for s, future in pending.items():
+        for shard, future in pending.items():
             batch, why = future.result() if future.done() else (None, "no answer within its trial's grace")
-            self._rests.answered(s, batch is not None, now)
+            self._rests.answered(shard, batch is not None, now)
             if batch is None:
-                whys.append(f"shard {s}: {why}")
+                whys.append(f"shard {shard}: {why}")
             else:
                 got.append(batch)
         if not got:
@@ -323,7 +327,7 @@ class LearnerService:
     def close(self) -> None:
         """Checkpoint, then undeclare everything (call once the loop has stopped)."""
         self.core.save()
-        if self._asking is not None:
-            self._asking.shutdown()
+        if self._asking is not None:  # a query past its grace ends with the bus, not held for here
+            self._asking.shutdown(wait=False, cancel_futures=True)
         for handle in self._handles:
             handle.close()
