@@ -56,7 +56,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         type=at_least(1, MAX_SHARDS),
         default=_D.replay_shards,
         metavar="N",
-        help="the run's replay shards: batches go to the one this actor's run id hashes to (default 1)",
+        help="the run's replay shards: batches go to the one this actor's run id hashes to "
+        f"(default {_D.replay_shards})",
     )
     ServiceConfig.add_arguments(p, _D.service)
     p.set_defaults(func=_actor)

@@ -65,7 +65,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         type=at_least(1, MAX_SHARDS),
         default=_D.replay_shards,
         metavar="N",
-        help="the run's replay shards: each step asks all of them, a share of the batch each (default 1)",
+        help="the run's replay shards: each step asks all of them, a share of the batch each "
+        f"(default {_D.replay_shards})",
     )
     p.set_defaults(func=_learner)
 

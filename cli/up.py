@@ -90,7 +90,8 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         type=at_least(1, MAX_SHARDS),
         default=_D.replay_shards,
         metavar="N",
-        help="replay processes, the actors spread over them by run id (default 1; docs/services.md)",
+        help="replay processes, the actors spread over them by run id "
+        f"(default {_D.replay_shards}; docs/services.md)",
     )
     p.add_argument(
         "--no-learner",

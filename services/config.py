@@ -29,6 +29,9 @@ T = TypeVar("T")
 DEFAULT_PRESET = "rc2-cpu"
 """The training preset (common/train/config.py) a service reads unless --preset says otherwise."""
 
+REPLAY_SHARDS = 1
+"""The replay shards of a run unless --replay-shards says otherwise: one replay, on the unsharded keys."""
+
 DEVICES = ("auto", "cpu", "cuda")
 """--device choices of the learner and the evaluator (auto: CUDA when there is one)."""
 

@@ -6,7 +6,14 @@ import argparse
 from dataclasses import dataclass
 from typing import ClassVar
 
-from services.config import DEFAULT_PRESET, BusConfig, ServiceConfig, from_namespace, key_chunk
+from services.config import (
+    DEFAULT_PRESET,
+    REPLAY_SHARDS,
+    BusConfig,
+    ServiceConfig,
+    from_namespace,
+    key_chunk,
+)
 
 MIXTURES = ("step", "episode")
 """--mixture: one coin per action (the paper) or one per episode of each env."""
@@ -47,7 +54,7 @@ class ActorConfig:
     seed: int | None = None
     device: str = "cpu"
     threads: int = 1
-    replay_shards: int = 1
+    replay_shards: int = REPLAY_SHARDS
     service: ServiceConfig = ServiceConfig(metrics_port=9105)
 
     @classmethod

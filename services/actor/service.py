@@ -16,6 +16,7 @@ from common.wire.messages import Ack, Weights
 from common.wire.signing import UNAUTHENTICATED, Credentials
 from services.actor.core import ActorCore
 from services.actor.metrics import ActorMetrics
+from services.config import REPLAY_SHARDS
 from services.host import Rejections
 
 log = logging.getLogger(__name__)
@@ -56,7 +57,7 @@ class ActorService:
         wait: float = 0.05,
         max_bytes: int = WEIGHTS_MAX_BYTES,
         credentials: Credentials = UNAUTHENTICATED,
-        replay_shards: int = 1,
+        replay_shards: int = REPLAY_SHARDS,
     ) -> None:
         self.bus = bus
         self.run = run

@@ -58,7 +58,7 @@ class UpConfig:
     eval_episodes: int = EvaluatorConfig.episodes
     device: str = LearnerConfig.device
     seed: int = 0
-    replay_shards: int = 1
+    replay_shards: int = LearnerConfig.replay_shards
     learn: bool = field(default=True, metadata=flag("--no-learner"))
     extra: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 

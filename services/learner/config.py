@@ -7,7 +7,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-from services.config import DEFAULT_PRESET, DEVICES, BusConfig, ServiceConfig, flag, from_namespace, key_chunk
+from services.config import (
+    DEFAULT_PRESET,
+    DEVICES,
+    REPLAY_SHARDS,
+    BusConfig,
+    ServiceConfig,
+    flag,
+    from_namespace,
+    key_chunk,
+)
 
 LOG = "log.jsonl"
 """The learner's folder's log: one JSON line per publication (its learning curve)."""
@@ -44,7 +53,7 @@ class LearnerConfig:
     name: str = "learner"
     threads: int = 1
     compile: bool = False
-    replay_shards: int = 1
+    replay_shards: int = REPLAY_SHARDS
     service: ServiceConfig = ServiceConfig(metrics_port=9103)
 
     @classmethod

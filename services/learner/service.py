@@ -20,6 +20,7 @@ from common.wire.bus import Bus, Handle
 from common.wire.codec import excerpt
 from common.wire.messages import SampleBatch, SampleRequest, WeightsAnnouncement
 from common.wire.signing import UNAUTHENTICATED, Credentials
+from services.config import REPLAY_SHARDS
 from services.host import Rejections
 from services.learner import shards
 from services.learner.config import LOG
@@ -87,7 +88,7 @@ class LearnerService:
         metrics: LearnerMetrics | None = None,
         probe: HeldOutProbe | None = None,
         credentials: Credentials = UNAUTHENTICATED,
-        replay_shards: int = 1,
+        replay_shards: int = REPLAY_SHARDS,
     ) -> None:
         self.bus = bus
         self.run = run
