@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,7 +30,11 @@ def router_config(listen: Sequence[str], config_file: Path | None = None) -> zen
 
 
 def run(config: RouterConfig, ready: threading.Event | None = None) -> None:
-    """Open the router, say where it listens, and serve until SIGINT or SIGTERM."""
+    """Open the router, say where it listens, and serve until SIGINT or SIGTERM.
+
+    The process's main: if its session does not close within `signals.CLOSE_SECONDS`, the process
+    ends at once (exit status 0), since zenoh's exit hook would wait for that session.
+    """
     listen = config.endpoints
     try:
         session = zenoh.open(router_config(listen, config.config_file))
@@ -47,5 +53,10 @@ def run(config: RouterConfig, ready: threading.Event | None = None) -> None:
         stop.wait()
     finally:
         restore_signals()
-        close_within(session.close, "the router's session")
+        closed = close_within(session.close, "the router's session")
         print("router stopped", flush=True)
+    if not closed:
+        # zenoh's own exit hook waits for the session that did not close (a link to another router
+        # under load), so the process would hang at exit after all; leave without running it.
+        sys.stderr.flush()
+        os._exit(0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -73,3 +75,21 @@ def test_the_router_listens_on_loopback_unless_told_otherwise() -> None:
 
     assert RouterConfig().endpoints == ("tcp/127.0.0.1:7447",)
     assert RouterConfig(listen=("tcp/0.0.0.0:7447",)).endpoints == ("tcp/0.0.0.0:7447",)
+
+
+def test_a_session_that_does_not_close_does_not_hold_the_process_at_exit() -> None:
+    # The router's close is made to time out; zenoh's exit hook would then wait for the session, so
+    # the process must leave without running exit hooks at all (this one stands in for zenoh's).
+    script = (
+        "import atexit, os, signal, threading\n"
+        "import services.router.main as router\n"
+        "from services.router.config import RouterConfig\n"
+        "router.close_within = lambda close, what: False\n"
+        "atexit.register(print, 'an exit hook ran', flush=True)\n"
+        "ready = threading.Event()\n"
+        "threading.Thread(target=lambda: ready.wait(30) and os.kill(os.getpid(), signal.SIGTERM)).start()\n"
+        f"router.run(RouterConfig(listen=('tcp/127.0.0.1:{free_port()}',)), ready)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "router stopped" in done.stdout and "an exit hook ran" not in done.stdout
