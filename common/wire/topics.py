@@ -42,6 +42,17 @@ def shard_chunk(shard: int) -> str:
     return str(shard)
 
 
+def check_shards(shards: int) -> int:
+    """A run's replay shard count, checked: an int in 1..MAX_SHARDS.
+
+    Raises:
+        ValueError: anything else.
+    """
+    if type(shards) is not int or not 1 <= shards <= MAX_SHARDS:
+        raise ValueError(f"replay shards must be an int in 1..{MAX_SHARDS}, got {shards!r}")
+    return shards
+
+
 def shard_of(actor_run_id: str, shards: int) -> int | None:
     """The replay shard an actor sends to: None for an unsharded run (one replay), else a stable hash.
 
@@ -51,9 +62,7 @@ def shard_of(actor_run_id: str, shards: int) -> int | None:
     Raises:
         ValueError: shards outside 1..MAX_SHARDS.
     """
-    if type(shards) is not int or not 1 <= shards <= MAX_SHARDS:
-        raise ValueError(f"replay shards must be an int in 1..{MAX_SHARDS}, got {shards!r}")
-    return None if shards == 1 else zlib.crc32(actor_run_id.encode()) % shards
+    return None if check_shards(shards) == 1 else zlib.crc32(actor_run_id.encode()) % shards
 
 
 def transitions(run: str, shard: int | None = None) -> str:

@@ -114,8 +114,7 @@ class LearnerService:
         self._sums: dict[str, list[float]] = {}
         """name -> [sum, steps that reported it] of the losses and accuracies since the last publication."""
         self._frames = 0
-        self.replay_shards = replay_shards
-        topics.shard_of("", replay_shards)  # the count's check: a ValueError before anything is declared
+        self.replay_shards = topics.check_shards(replay_shards)  # before anything is declared
         self._inserted: dict[int | None, int] = {}
         """Each shard's last `inserted_total` (their sum is the run's frames)."""
         self._rounds = 0
