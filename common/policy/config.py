@@ -60,6 +60,10 @@ class PolicyConfig:
         patch_norm: normalise each 16x16 patch over its pixels and channels before embedding it
             (ltron-torch). That maps every flat patch of one hue to the same vector, whatever its
             brightness, and every grey one to zero: False embeds the centred patch as it is.
+        release_scale: the release decoder's DPT and dense channels, as a multiple of `dpt_channels`
+            and `dense_channels` (1: two decoders of one size, as in ltron-torch). Its target is one
+            stud or tube, 4-8 pixels at 128x128, and the release decoder runs only on ASSEMBLE rows
+            (about a tenth on RC-2), so widening it costs little (docs/train.md, "The release").
     """
 
     blocks: int = 4
@@ -76,9 +80,18 @@ class PolicyConfig:
     conditional: bool = True
     cursor_loss: CursorLoss = CursorLoss.SUMMED
     patch_norm: bool = True
+    release_scale: int = 1
 
     def __post_init__(self) -> None:
-        positive = ("blocks", "width", "heads", "mlp_ratio", "dpt_channels", "dense_channels")
+        positive = (
+            "blocks",
+            "width",
+            "heads",
+            "mlp_ratio",
+            "dpt_channels",
+            "dense_channels",
+            "release_scale",
+        )
         for name in positive:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

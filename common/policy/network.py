@@ -194,10 +194,13 @@ class InstructioNet(nn.Module):
         self.heads = nn.ModuleDict({name: _mlp(width, n) for name, n in sizes.items()})
         self.choice_embed = nn.ModuleDict({name: nn.Embedding(n, width) for name, n in sizes.items()})
         self.click_query = _mlp(width, config.dense_channels)
-        self.release_query = _mlp(width, config.dense_channels)
+        release = config.release_scale
+        self.release_query = _mlp(width, release * config.dense_channels)
         self.click_embed = nn.Linear(config.dense_channels, width)
         self.click_decoder = DenseDecoder(width, config.dpt_channels, config.dense_channels)
-        self.release_decoder = DenseDecoder(width, config.dpt_channels, config.dense_channels)
+        self.release_decoder = DenseDecoder(
+            width, release * config.dpt_channels, release * config.dense_channels
+        )
         self.apply(_init)
         for parameter in (self.positions, self.decoder_token):
             nn.init.trunc_normal_(parameter, std=0.02)

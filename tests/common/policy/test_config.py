@@ -57,6 +57,8 @@ def test_an_unknown_override_is_refused() -> None:
         ({"image_size": 48}, "image_size must be a positive multiple of 32"),
         ({"num_shapes": 1}, "num_shapes"),
         ({"num_colors": 0}, "num_colors"),
+        ({"release_scale": 0}, "release_scale must be a positive integer"),
+        ({"release_scale": 1.5}, "release_scale must be a positive integer"),
         ({"cursor_loss": "huber"}, "cursor_loss must be one of summed, bce, mse"),
     ],
 )
@@ -66,6 +68,6 @@ def test_invalid_values_are_refused_with_the_field_named(fields: dict[str, objec
 
 
 def test_as_dict_round_trips() -> None:
-    config = preset("small", recolor=True, cursor_loss="mse")
+    config = preset("small", recolor=True, cursor_loss="mse", release_scale=2)
     assert PolicyConfig(**config.as_dict()) == config
     assert config.as_dict()["cursor_loss"] == "mse"

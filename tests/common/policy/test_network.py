@@ -102,6 +102,19 @@ def test_a_smaller_image_size_gives_dense_maps_of_that_size() -> None:
     assert out.click.shape == (1, 64, 64)
 
 
+def test_release_scale_widens_the_release_decoder_alone() -> None:
+    base, wide = InstructioNet(preset("tiny")), InstructioNet(preset("tiny", release_scale=4))
+    assert wide.release_decoder.head2.out_channels == 4 * base.release_decoder.head2.out_channels
+    assert wide.release_decoder.fusion[0].project.out_channels == 64
+    assert wide.release_query[-1].out_features == 64
+    click = sum(p.numel() for p in base.click_decoder.parameters())
+    assert sum(p.numel() for p in wide.click_decoder.parameters()) == click
+    out = wide(random_obs(wide.config, 2), teacher([Mode.ASSEMBLE, Mode.INSERT]))
+    assert out.release.shape == (2, 128, 128)
+    assert out.release[1].abs().sum() == 0  # an INSERT row reads no release: its decoder did not run
+    assert out.release[0].abs().sum() > 0
+
+
 def outputs(model: InstructioNet, obs: ObsTensors, choices: Choices) -> dict[str, torch.Tensor]:
     with torch.no_grad():
         out = model(obs, choices)
@@ -199,12 +212,12 @@ def _every_row(model: InstructioNet, obs: ObsTensors, teacher: Choices) -> HeadL
     return HeadLogits(discrete, click, release)
 
 
-@pytest.mark.parametrize("conditional", [True, False])
+@pytest.mark.parametrize(("conditional", "release_scale"), [(True, 1), (False, 1), (True, 2)])
 def test_decoders_on_the_rows_that_read_them_give_the_full_gradients(
-    wire: TransitionBatch, conditional: bool
+    wire: TransitionBatch, conditional: bool, release_scale: int
 ) -> None:
     torch.manual_seed(0)
-    config = preset("tiny", conditional=conditional)
+    config = preset("tiny", conditional=conditional, release_scale=release_scale)
     model = InstructioNet(config).double()  # float64, so that summation order cannot hide a difference
     batch = collate(wire.transitions, wire.instructions, config)
     obs = replace(batch.obs, image=batch.obs.image.double(), target_image=batch.obs.target_image.double())
