@@ -16,6 +16,11 @@ WEIGHTS_MAX_BYTES = 1 << 30
 """The size limit of an encoded Weights message, sent or received: the paper model is about 253 MB."""
 
 
+MAX_BLOCKS = 64
+"""The most ViT blocks a received config may ask for (the paper's model has 12). Blocks are modules that
+`to_model` builds, without tensors, before it compares the config with the tensors sent."""
+
+
 MAX_VERSION_AHEAD = 1000
 """How far a weights version may lead the one a receiver holds. A learner publishes the next version
 each time (a restarted one too), so a bigger jump is a forgery (the unauthenticated bus); refusing it
@@ -54,15 +59,8 @@ def policy_config(weights: Weights) -> PolicyConfig:
         raise WireError("bad_field", f"Weights.config is not a policy config: {exc}") from None
 
 
-def load_into(model: InstructioNet, weights: Weights) -> None:
-    """Copy the tensors into `model` (same architecture), in place, on the model's device and dtypes.
-
-    Raises:
-        WireError: ("bad_field") names or shapes that do not fit the model, or another architecture.
-    """
-    if policy_config(weights) != model.config:
-        raise WireError("bad_field", "these weights are of another policy config than the model's")
-    own = model.state_dict()
+def _check_fit(own: dict[str, torch.Tensor], weights: Weights) -> None:
+    """Raise WireError ("bad_field") unless the weights hold exactly the tensors `own` names, shaped alike."""
     missing, extra = sorted(set(own) - set(weights.tensors)), sorted(set(weights.tensors) - set(own))
     if missing or extra:
         raise WireError(
@@ -74,6 +72,18 @@ def load_into(model: InstructioNet, weights: Weights) -> None:
             raise WireError(
                 "bad_field", f"weights {name!r} have shape {array.shape}, the model {tuple(target.shape)}"
             )
+
+
+def load_into(model: InstructioNet, weights: Weights) -> None:
+    """Copy the tensors into `model` (same architecture), in place, on the model's device and dtypes.
+
+    Raises:
+        WireError: ("bad_field") names or shapes that do not fit the model, or another architecture.
+    """
+    if policy_config(weights) != model.config:
+        raise WireError("bad_field", "these weights are of another policy config than the model's")
+    own = model.state_dict()
+    _check_fit(own, weights)
     with torch.no_grad():
         for name, target in own.items():
             target.copy_(
@@ -82,8 +92,21 @@ def load_into(model: InstructioNet, weights: Weights) -> None:
 
 
 def to_model(weights: Weights, device: torch.device | str = "cpu") -> InstructioNet:
-    """A new model built from the weights' config and loaded with them, in eval mode."""
-    model = InstructioNet(policy_config(weights)).to(device)
+    """A new model built from the weights' config and loaded with them, in eval mode.
+
+    The config is checked against the tensors sent before any memory is allocated for it, so a config
+    that asks for a model bigger than its message (width 2**20 with a few tensors) costs nothing.
+
+    Raises:
+        WireError: ("bad_field") a config that is not a PolicyConfig, has more than MAX_BLOCKS blocks,
+            or does not fit the tensors sent.
+    """
+    config = policy_config(weights)
+    if config.blocks > MAX_BLOCKS:
+        raise WireError("bad_field", f"Weights.config asks for {config.blocks} blocks, at most {MAX_BLOCKS}")
+    with torch.device("meta"):  # shapes without storage
+        _check_fit(InstructioNet(config).state_dict(), weights)
+    model = InstructioNet(config).to(device)
     load_into(model, weights)
     model.eval()
     return model
