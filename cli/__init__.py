@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from importlib import metadata
 
 from common.errors import InstructioNetError
+from services.signals import unclosed
 
 COMMAND_GROUPS: tuple[str, ...] = (
     "cli.catalog",
@@ -75,5 +77,20 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run() -> None:
+    """The `instructionet` script: `main`, then exit with its status.
+
+    If a zenoh session did not close within its time (`services.signals.close_within`), zenoh's exit
+    hook would wait for it and hold the process after all (a core router hung at exit in a loaded
+    `make test`), so the process leaves without exit hooks, its output flushed first.
+    """
+    code = main()
+    if unclosed():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -1,7 +1,5 @@
 """`python -m cli`: the `instructionet` command without the installed script."""
 
-import sys
+from cli import run
 
-from cli import main
-
-sys.exit(main())
+run()

@@ -28,12 +28,22 @@ def stop_on_signals() -> tuple[threading.Event, Callable[[], None]]:
 CLOSE_SECONDS = 10.0
 """How long a process waits for its zenoh session to close before it exits without it."""
 
+_unclosed: list[str] = []
+"""What `close_within` gave up on in this process (a fact about the process: read by `unclosed`)."""
+
+
+def unclosed() -> tuple[str, ...]:
+    """What did not close within its time in this process, in order; empty if everything closed."""
+    return tuple(_unclosed)
+
 
 def close_within(close: Callable[[], None], what: str, seconds: float = CLOSE_SECONDS) -> bool:
     """Call `close` in a daemon thread and wait at most `seconds`; False (said on stderr) if it hung.
 
     A zenoh session's close waits for its links, and once hung for minutes on a loaded machine after
-    SIGTERM; a stopping process must not. What `close` raised within the time is raised here.
+    SIGTERM; a stopping process must not. What `close` raised within the time is raised here. What
+    hung is kept for `unclosed`: zenoh's exit hook waits for that session too, so the `instructionet`
+    command then leaves without exit hooks (`cli.run`).
     """
     raised: list[BaseException] = []
 
@@ -48,6 +58,7 @@ def close_within(close: Callable[[], None], what: str, seconds: float = CLOSE_SE
     thread.join(seconds)
     if thread.is_alive():
         print(f"warning: {what} did not close within {seconds:g} s; exiting without it", file=sys.stderr)
+        _unclosed.append(what)
         return False
     if raised:
         raise raised[0]

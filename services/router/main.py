@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
@@ -53,10 +51,5 @@ def run(config: RouterConfig, ready: threading.Event | None = None) -> None:
         stop.wait()
     finally:
         restore_signals()
-        closed = close_within(session.close, "the router's session")
+        close_within(session.close, "the router's session")  # if it hangs, `cli.run` exits without it
         print("router stopped", flush=True)
-    if not closed:
-        # zenoh's own exit hook waits for the session that did not close (a link to another router
-        # under load), so the process would hang at exit after all; leave without running it.
-        sys.stderr.flush()
-        os._exit(0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import threading
@@ -78,18 +79,35 @@ def test_the_router_listens_on_loopback_unless_told_otherwise() -> None:
 
 
 def test_a_session_that_does_not_close_does_not_hold_the_process_at_exit() -> None:
-    # The router's close is made to time out; zenoh's exit hook would then wait for the session, so
-    # the process must leave without running exit hooks at all (this one stands in for zenoh's).
+    # `instructionet router` (the script's `cli.run`) with a close that hangs past its time; zenoh's
+    # exit hook would then wait for the session, so the process must leave without running exit hooks
+    # at all (the one registered here stands in for zenoh's), with the command's own status.
     script = (
-        "import atexit, os, signal, threading\n"
+        "import atexit, sys, threading\n"
         "import services.router.main as router\n"
-        "from services.router.config import RouterConfig\n"
-        "router.close_within = lambda close, what: False\n"
+        "from services import signals\n"
+        "router.close_within = lambda close, what: signals.close_within(\n"
+        "    threading.Event().wait, what, seconds=0.1)\n"
         "atexit.register(print, 'an exit hook ran', flush=True)\n"
-        "ready = threading.Event()\n"
-        "threading.Thread(target=lambda: ready.wait(30) and os.kill(os.getpid(), signal.SIGTERM)).start()\n"
-        f"router.run(RouterConfig(listen=('tcp/127.0.0.1:{free_port()}',)), ready)\n"
+        f"sys.argv = ['instructionet', 'router', '--listen', 'tcp/127.0.0.1:{free_port()}']\n"
+        "from cli import run\n"
+        "run()\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert "router stopped" in done.stdout and "an exit hook ran" not in done.stdout
+    process = subprocess.Popen(
+        [sys.executable, "-c", script],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    try:
+        assert process.stdout is not None
+        first = process.stdout.readline()
+        assert "listening on " in first, first
+        output = stop(process)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, output
+    assert "the router's session did not close within 0.1 s" in output
+    assert "router stopped" in output and "an exit hook ran" not in output
