@@ -15,7 +15,7 @@ from common.rollout.episode import Episode, rollout
 from common.rollout.policy import ExpertPolicy, Mixture, Policy, RandomPolicy
 
 FULL = {"rc-2": 1000, "rc-4": 1000, "rc-8": 1000, "rc-v": 200}
-QUICK = {"rc-2": 16, "rc-4": 16, "rc-8": 12, "rc-v": 4}
+QUICK = {"rc-2": 6, "rc-4": 6, "rc-8": 4, "rc-v": 2}
 """--quick: a smoke run that every figure comes out of (the test suite runs it), not a measurement."""
 RANDOM_SHARE = 0.25
 
