@@ -84,11 +84,14 @@ def load_into(model: InstructioNet, weights: Weights) -> None:
         raise WireError("bad_field", "these weights are of another policy config than the model's")
     own = model.state_dict()
     _check_fit(own, weights)
+    _copy(own, weights)
+
+
+def _copy(own: dict[str, torch.Tensor], weights: Weights) -> None:
+    """Copy each tensor of `weights` into its namesake in `own` (checked to fit by `_check_fit`)."""
     with torch.no_grad():
-        for name, target in own.items():
-            target.copy_(
-                torch.tensor(np.asarray(weights.tensors[name]))
-            )  # a copy: decoded arrays are read-only
+        for name, target in own.items():  # torch.tensor copies: decoded arrays are read-only
+            target.copy_(torch.tensor(np.asarray(weights.tensors[name])))
 
 
 def to_model(weights: Weights, device: torch.device | str = "cpu") -> InstructioNet:
@@ -107,6 +110,6 @@ def to_model(weights: Weights, device: torch.device | str = "cpu") -> Instructio
     with torch.device("meta"):  # shapes without storage
         _check_fit(InstructioNet(config).state_dict(), weights)
     model = InstructioNet(config).to(device)
-    load_into(model, weights)
+    _copy(model.state_dict(), weights)  # fitted above: the same config builds the same names and shapes
     model.eval()
     return model

@@ -30,8 +30,8 @@ def router_config(listen: Sequence[str], config_file: Path | None = None) -> zen
 def run(config: RouterConfig, ready: threading.Event | None = None) -> None:
     """Open the router, say where it listens, and serve until SIGINT or SIGTERM.
 
-    The process's main: if its session does not close within `signals.CLOSE_SECONDS`, the process
-    ends at once (exit status 0), since zenoh's exit hook would wait for that session.
+    The process's main: if its session does not close within `signals.CLOSE_SECONDS`, `cli.run` ends
+    the process without exit hooks (exit status 0), since zenoh's exit hook would wait for that session.
     """
     listen = config.endpoints
     try:
