@@ -8,7 +8,7 @@ from pathlib import Path
 from cli.args import at_least
 from common.wire.topics import MAX_SHARDS
 from services.config import BusConfig, ServiceConfig
-from services.replay.config import ReplayConfig
+from services.replay.config import ReplayConfig, parse_mode_weights
 
 _D = ReplayConfig  # the defaults
 
@@ -43,6 +43,14 @@ def add_commands(subparsers: argparse._SubParsersAction) -> None:
         type=at_least(1),
         default=_D.max_sample,
         help=f"most transitions one sample request may ask for (default {_D.max_sample})",
+    )
+    p.add_argument(
+        "--mode-weights",
+        type=parse_mode_weights,
+        default={},
+        metavar="MODE=W,...",
+        help="sample a transition in proportion to its expert mode's weight, e.g. insert=2,assemble=2 "
+        "(a mode not named: 1; default: uniform, the paper's)",
     )
     p.add_argument("--name", default=_D.name, help="this instance's name")
     p.add_argument(

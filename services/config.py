@@ -300,7 +300,10 @@ def _flags(config: Any, defaults: Any) -> list[str]:
     argv: list[str] = []
     for f in fields(config):
         value = getattr(config, f.name)
-        default = getattr(defaults, f.name) if defaults is not None else f.default
+        if defaults is not None:
+            default = getattr(defaults, f.name)
+        else:
+            default = f.default if f.default_factory is MISSING else f.default_factory()
         if is_dataclass(value):
             argv += _flags(value, None if default is MISSING else default)
             continue
@@ -312,6 +315,8 @@ def _flags(config: Any, defaults: Any) -> list[str]:
         elif isinstance(value, tuple | list):
             for item in value:
                 argv += [name, str(item)]
+        elif isinstance(value, dict):  # NAME=VALUE,... (`--mode-weights`)
+            argv += [name, ",".join(f"{k}={v}" for k, v in value.items())]
         elif value is not None:
             argv += [name, str(value)]
     return argv

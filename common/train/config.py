@@ -7,6 +7,7 @@ from typing import Any
 
 from common.errors import InstructioNetError
 from common.policy.config import HEADS, LOSS_BALANCES
+from common.wire.labels import Mode, by_mode
 
 
 class TrainConfigError(InstructioNetError, ValueError):
@@ -50,6 +51,10 @@ class TrainConfig:
         mode_weight: the mode's term in the loss is multiplied by this (1: the paper's).
         head_weights: the other heads' terms multiplied likewise, by head name (e.g. {"release": 3.0};
             a head not named: 1, the paper's).
+        replay_mode_weights: the replay draws a transition with probability proportional to the
+            weight of its expert label's mode, by lower-case mode name (e.g. {"insert": 2.0}; a mode
+            not named: 1; empty: uniform, the paper's). The one-process trainer's replay; the replay
+            service takes `--mode-weights`.
         eval_sample: held-out evaluation samples every head (the paper), else takes the argmax.
         heldout_states: expert states of test scenes the held-out probe holds (0: no probe); its
             per-head accuracies are logged every epoch (the Trainer) or publication (the learner).
@@ -81,6 +86,7 @@ class TrainConfig:
     loss_balance: str = "row"
     mode_weight: float = 1.0
     head_weights: dict[str, float] = field(default_factory=dict)
+    replay_mode_weights: dict[str, float] = field(default_factory=dict)
     eval_sample: bool = True
     heldout_states: int = 256
 
@@ -128,13 +134,13 @@ class TrainConfig:
                 f"head_weights must map heads of {sorted(others)} to weights (the mode's is mode_weight), "
                 f"got {self.head_weights!r}"
             )
-        bad = {
-            k: v
-            for k, v in self.head_weights.items()
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and v > 0)
-        }
-        if bad:
-            raise TrainConfigError(f"head_weights must be numbers > 0, got {bad}")
+        _check_weights("head_weights", self.head_weights)
+        modes = sorted(mode.name.lower() for mode in Mode)
+        if not isinstance(self.replay_mode_weights, dict) or not set(self.replay_mode_weights) <= set(modes):
+            raise TrainConfigError(
+                f"replay_mode_weights must map modes of {modes} to weights, got {self.replay_mode_weights!r}"
+            )
+        _check_weights("replay_mode_weights", self.replay_mode_weights)
         cursor_loss = str(self.policy_overrides.get("cursor_loss", "summed"))
         if self.cursor_dropout and cursor_loss != "summed":
             raise TrainConfigError(
@@ -153,6 +159,11 @@ class TrainConfig:
         """Each head's weight in the loss that differs from 1 (`policy_loss`'s `weights`)."""
         weights = {"mode": self.mode_weight, **self.head_weights}
         return {head: float(w) for head, w in weights.items() if w != 1}
+
+    @property
+    def replay_weights(self) -> dict[int, float]:
+        """`replay_mode_weights` by `Mode` value (`ReplayStore`'s `mode_weights`)."""
+        return by_mode(self.replay_mode_weights)
 
     @property
     def samples_per_insert(self) -> float:
@@ -175,6 +186,17 @@ class TrainConfig:
         if "betas" in values:
             values["betas"] = tuple(values["betas"])
         return cls(**values)
+
+
+def _check_weights(name: str, weights: dict[str, Any]) -> None:
+    """Every weight a finite number > 0 (a bool is not one)."""
+    bad = {
+        k: v
+        for k, v in weights.items()
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and 0 < v < float("inf"))
+    }
+    if bad:
+        raise TrainConfigError(f"{name} must be finite numbers > 0, got {bad}")
 
 
 def _paper(dataset: str, frames: int, steps: int, samples: int, replay: int, cut: int | None) -> TrainConfig:

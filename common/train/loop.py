@@ -79,7 +79,7 @@ class Trainer:
         self.policy = LearnedPolicy(self.model, self.core.device, sample=True)
         self.behaviour = Mixture(config.alpha, self.policy)
         self.pool = EnvPool(self.envs, seed=config.seed)
-        self.replay = ReplayStore(config.replay_size)
+        self.replay = ReplayStore(config.replay_size, config.replay_weights)
         self.rng = np.random.default_rng([config.seed, _SAMPLING])
         self._own = {"frames": 0, "epochs": 0, "episodes": 0}
         self._ended: list[dict[str, float]] = []
@@ -193,7 +193,7 @@ class Trainer:
         """Continue from what the core restored (its checkpoint is of this run's kind and config)."""
         counters, state = restored["counters"], restored["state"]
         self._own = {name: int(counters[name]) for name in self._own}
-        self.replay = ReplayStore.from_state(state["replay"])
+        self.replay = ReplayStore.from_state(state["replay"], self.config.replay_weights)
         self.pool.restore(state["pool"])
         set_generator_state(self.rng, state["sampling_rng"])
         self._ended = list(state["ended"])

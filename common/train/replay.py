@@ -1,4 +1,4 @@
-"""The replay store: a FIFO of expert-labelled transitions in their wire form, sampled uniformly.
+"""The replay store: a FIFO of expert-labelled transitions in their wire form, sampled by mode weight.
 
 One store serves the one-process trainer and the replay service, and imports nothing of the simulator
 (the replay service's process stays free of it). It holds `common.wire` records:
@@ -8,11 +8,15 @@ are stored once per episode: the top of the stack is one of the few images pushe
 the empty stack's zeros), so each distinct one is kept once, with a count of the transitions that
 refer to it, and dropped with the last. A flat-shaded 128x128 view compresses from 48 KiB to a few
 KiB, so the paper's 131K-transition store fits in memory.
+
+Sampling is uniform (the paper's) unless the store is given weights by the expert's mode: then a
+transition is drawn with probability proportional to its mode's weight, so the rows that train a head
+read on few rows (colour on INSERT, the release on ASSEMBLE) come more often.
 """
 
 from __future__ import annotations
 
-from collections.abc import Hashable
+from collections.abc import Hashable, Mapping
 from typing import Any
 
 import numpy as np
@@ -25,16 +29,26 @@ _Key = tuple[Hashable, int, bytes]
 
 
 class ReplayStore:
-    """Fixed-capacity FIFO of labelled transitions with uniform sampling.
+    """Fixed-capacity FIFO of labelled transitions, sampled uniformly or by the weight of their mode.
 
     Args:
         capacity: transitions kept; inserting beyond it evicts the oldest (the paper: 32K, 131K).
+        mode_weights: the sampling weight of a transition by its label's mode (`Mode` value; a mode
+            not named: 1). None or all ones: uniform, the paper's.
     """
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, mode_weights: Mapping[int, float] | None = None) -> None:
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
+        weights = {int(mode): float(w) for mode, w in (mode_weights or {}).items() if w != 1}
+        if not all(w > 0 and np.isfinite(w) for w in weights.values()):
+            raise ValueError(f"mode weights must be finite and > 0, got {mode_weights!r}")
         self.capacity = int(capacity)
+        self.mode_weights = weights
+        """Each mode's sampling weight that is not 1 (empty: uniform sampling)."""
+        # Ring slot i's weight.
+        self._weight = np.ones(self.capacity) if weights else None
+        self._cdf: np.ndarray | None = None
         self._ring: list[tuple[Hashable, Transition] | None] = [None] * self.capacity
         self._next = 0
         self._size = 0
@@ -74,16 +88,17 @@ class ReplayStore:
         old = self._ring[self._next]
         if old is not None:
             self._release(*old)
-        self._ring[self._next] = (source, transition)
-        self._next = (self._next + 1) % self.capacity
-        self._size = min(self._size + 1, self.capacity)
+        self._put(source, transition)
         self.inserted += 1
 
     def sample(self, count: int, rng: np.random.Generator) -> SampleBatch:
-        """`count` transitions drawn uniformly with replacement, with the instruction images they need."""
+        """`count` transitions drawn with replacement, with the instruction images they need.
+
+        Uniformly, or with probability proportional to their mode's weight (`mode_weights`).
+        """
         if self._size == 0:
             raise ValueError("the replay store is empty")
-        drawn = [self._at(int(i)) for i in rng.integers(self._size, size=count)]
+        drawn = [self._pick(int(i)) for i in self._slots(count, rng)]
         images: dict[tuple[int, bytes], InstructionImage] = {}
         for source, t in drawn:
             if t.instruction:
@@ -107,25 +122,53 @@ class ReplayStore:
         }
 
     @classmethod
-    def from_state(cls, state: dict[str, Any]) -> ReplayStore:
-        """The store that `state()` described."""
-        store = cls(int(state["capacity"]))
+    def from_state(
+        cls, state: dict[str, Any], mode_weights: Mapping[int, float] | None = None
+    ) -> ReplayStore:
+        """The store that `state()` described, sampled with `mode_weights` (the constructor's)."""
+        store = cls(int(state["capacity"]), mode_weights)
         for source, blob in state["transitions"]:
-            store._ring[store._next] = (source, decode(blob, Transition))
-            store._next = (store._next + 1) % store.capacity
-            store._size += 1
+            store._put(source, decode(blob, Transition))
         for source, episode, blob, count in state["instructions"]:
             image = decode(blob, InstructionImage)
             store._instructions[(source, episode, image.digest)] = [image, count]
         store.inserted = int(state["inserted"])
         return store
 
-    def _at(self, index: int) -> tuple[Hashable, Transition]:
-        """The index-th oldest transition held, with its source."""
+    def _put(self, source: Hashable, transition: Transition) -> None:
+        """Write the next ring slot (its old occupant already released) and advance."""
+        self._ring[self._next] = (source, transition)
+        if self._weight is not None:
+            self._weight[self._next] = self.mode_weights.get(transition.mode, 1.0)
+            self._cdf = None
+        self._next = (self._next + 1) % self.capacity
+        self._size = min(self._size + 1, self.capacity)
+
+    def _slots(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """`count` ring slots drawn with replacement: uniformly, or by weight.
+
+        Either way an index into the held transitions oldest first is drawn and mapped to its slot, so a
+        store rebuilt by `from_state` (whose slots start at 0) draws what the saved one would have.
+        """
         start = (self._next - self._size) % self.capacity
-        item = self._ring[(start + index) % self.capacity]
+        if self._weight is None:
+            # The draws of the paper's uniform sampler (and of every run before weights existed).
+            return (start + rng.integers(self._size, size=count)) % self.capacity
+        if self._cdf is None:  # once per sample after inserts, O(size); the filled slots are 0 .. size-1
+            self._cdf = np.cumsum(np.roll(self._weight[: self._size], -start))
+        drawn = np.searchsorted(self._cdf, rng.random(count) * self._cdf[-1], side="right")
+        # A draw of exactly the total (rounding) stays in range.
+        return (start + np.minimum(drawn, self._size - 1)) % self.capacity
+
+    def _pick(self, slot: int) -> tuple[Hashable, Transition]:
+        """The transition in a filled ring slot, with its source."""
+        item = self._ring[slot]
         assert item is not None
         return item
+
+    def _at(self, index: int) -> tuple[Hashable, Transition]:
+        """The index-th oldest transition held, with its source."""
+        return self._pick((self._next - self._size + index) % self.capacity)
 
     def _release(self, source: Hashable, transition: Transition) -> None:
         if not transition.instruction:

@@ -9,6 +9,7 @@ agree).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import IntEnum
 
 
@@ -24,6 +25,18 @@ class Mode(IntEnum):
     POP = 6
     PHASE = 7
     DONE = 8
+
+
+def by_mode(named: Mapping[str, float]) -> dict[int, float]:
+    """Values by lower-case mode name ({"insert": 2.0}) as values by `Mode` value ({2: 2.0}).
+
+    Raises:
+        ValueError: a name that is not a mode's.
+    """
+    unknown = sorted(name for name in named if name.upper() not in Mode.__members__ or name != name.lower())
+    if unknown:
+        raise ValueError(f"not modes: {unknown}; modes: {', '.join(m.name.lower() for m in Mode)}")
+    return {int(Mode[name.upper()]): float(value) for name, value in named.items()}
 
 
 MODE_KEYS: dict[Mode, tuple[str, ...]] = {

@@ -112,6 +112,7 @@ def plan(config: UpConfig) -> list[Process]:
         capacity=preset.replay_size // config.replay_shards,
         samples_per_insert=ratio if ratio > 0 else None,
         min_size=config.min_size,
+        mode_weights=preset.replay_mode_weights,
         tolerance=math.ceil(4 * max(ratio * actor_batch, preset.batch_size))
         if ratio > 0
         else ReplayConfig.tolerance,

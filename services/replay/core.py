@@ -19,6 +19,7 @@ import logging
 import os
 import threading
 from collections import OrderedDict, deque
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -184,6 +185,7 @@ class ReplayCore:
             widest any run has).
         quarantine: where bad journal records go at open (default: `folder/quarantine`, the default
             budget).
+        mode_weights: the store's sampling weights by mode (`ReplayStore`; None: uniform).
     """
 
     def __init__(
@@ -196,8 +198,9 @@ class ReplayCore:
         segment_bytes: int = 64 << 20,
         limits: Limits | None = None,
         quarantine: Quarantine | None = None,
+        mode_weights: Mapping[int, float] | None = None,
     ) -> None:
-        self.store = ReplayStore(capacity)
+        self.store = ReplayStore(capacity, mode_weights)
         self.limiter = limiter
         self.limits = Limits() if limits is None else limits
         self._insert_lock = threading.Lock()
@@ -268,7 +271,7 @@ class ReplayCore:
         return Ack(batch.actor_run_id, batch.seq, len(batch.transitions), False)
 
     def sample(self, count: int, rng: np.random.Generator, timeout: float = 30.0) -> SampleBatch:
-        """`count` transitions drawn uniformly, once the rate limiter allows them.
+        """`count` transitions drawn (uniformly, or by `mode_weights`), once the rate limiter allows them.
 
         Raises:
             RateLimitTimeout: not enough new data within `timeout` seconds (or below the minimum size),

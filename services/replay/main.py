@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 import uuid
 
+from common.wire.labels import by_mode
 from common.wire.messages import Heartbeat
 from services.host import Host
 from services.replay.config import ReplayConfig
@@ -18,7 +19,7 @@ def run(config: ReplayConfig) -> None:
     """Serve until SIGINT or SIGTERM; the journal in `config.folder` makes a restart continue where it was."""
     ratio, name, run_name = config.samples_per_insert, config.name, config.bus.run
     limiter = None if ratio is None else SamplesPerInsert(ratio, config.min_size, config.tolerance)
-    core = ReplayCore(config.folder, config.capacity, limiter)
+    core = ReplayCore(config.folder, config.capacity, limiter, mode_weights=by_mode(config.mode_weights))
     metrics = ReplayMetrics()
     metrics.quarantined.set(core.quarantined)
     with Host(config.bus, config.service, metrics.registry) as host:
@@ -35,8 +36,10 @@ def run(config: ReplayConfig) -> None:
             )
         )
         shard = "" if config.shard is None else f", shard {config.shard}"
+        weights = ", ".join(f"{mode}={w:g}" for mode, w in config.mode_weights.items())
+        sampling = f", sampling by mode weight ({weights})" if weights else ""
         print(
-            f"replay {name}: run {run_name!r}{shard}, "
+            f"replay {name}: run {run_name!r}{shard}{sampling}, "
             f"{len(core.store)} transitions restored from {config.folder} "
             f"({core.quarantined} journal records quarantined), capacity {config.capacity}, {host.connected}",
             flush=True,

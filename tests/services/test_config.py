@@ -208,7 +208,14 @@ SAMPLES: list[Any] = [
     ),
     ReplayConfig(bus=BUS, folder=Path("r")),
     ReplayConfig(
-        bus=BUS, folder=Path("r"), capacity=10, samples_per_insert=2.5, min_size=3, tolerance=4, name="r2"
+        bus=BUS,
+        folder=Path("r"),
+        capacity=10,
+        samples_per_insert=2.5,
+        min_size=3,
+        tolerance=4,
+        name="r2",
+        mode_weights={"insert": 2.0, "assemble": 3.5},
     ),
     LearnerConfig(bus=BUS, folder=Path("l")),
     LearnerConfig(

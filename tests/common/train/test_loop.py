@@ -12,6 +12,7 @@ from common.train import checkpoint
 from common.train.config import TrainConfig, TrainConfigError, train_preset
 from common.train.loop import Trainer
 from common.train.model import load_policy
+from common.wire.labels import Mode
 from tests.fakes import FakeRenderer
 
 pytestmark = pytest.mark.slow
@@ -205,6 +206,27 @@ def test_loss_weights_name_the_heads_that_differ_from_one() -> None:
     assert config.loss_weights == {"mode": 4.0, "release": 3.0}
 
 
+def test_replay_mode_weights_reach_the_trainers_replay(tmp_path: Path) -> None:
+    assert train_preset("rc2-cpu").replay_weights == {}
+    config = train_preset(
+        "rc2-cpu",
+        envs=2,
+        steps_per_epoch=8,
+        samples_per_epoch=8,
+        batch_size=4,
+        heldout_states=0,
+        replay_mode_weights={"insert": 3, "assemble": 2.0},
+    )
+    assert config.replay_weights == {Mode.INSERT: 3.0, Mode.ASSEMBLE: 2.0}
+    trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
+    assert trainer.replay.mode_weights == {Mode.INSERT: 3.0, Mode.ASSEMBLE: 2.0}
+    trainer.run(frames=8, progress=False)
+    trainer.close()
+    resumed = Trainer(config, tmp_path, renderer=FakeRenderer)  # a resumed replay keeps its weights
+    assert resumed.replay.mode_weights == {Mode.INSERT: 3.0, Mode.ASSEMBLE: 2.0} and len(resumed.replay)
+    resumed.close()
+
+
 def test_protocol_settings_out_of_range_are_named() -> None:
     for field, value, message in (
         ("expert_warmup_frames", -1, "expert_warmup_frames must be >= 0"),
@@ -215,9 +237,14 @@ def test_protocol_settings_out_of_range_are_named() -> None:
         ("head_weights", {"mode": 2.0}, "the mode's is mode_weight"),
         ("head_weights", {"colour": 2.0}, "head_weights must map heads of"),
         ("head_weights", [2.0], "head_weights must map heads of"),
-        ("head_weights", {"release": 0}, "head_weights must be numbers > 0"),
-        ("head_weights", {"release": "3"}, "head_weights must be numbers > 0"),
-        ("head_weights", {"release": True}, "head_weights must be numbers > 0"),
+        ("head_weights", {"release": 0}, "head_weights must be finite numbers > 0"),
+        ("head_weights", {"release": "3"}, "head_weights must be finite numbers > 0"),
+        ("head_weights", {"release": True}, "head_weights must be finite numbers > 0"),
+        ("head_weights", {"release": float("inf")}, "head_weights must be finite numbers > 0"),
+        ("replay_mode_weights", {"INSERT": 2.0}, "replay_mode_weights must map modes of"),
+        ("replay_mode_weights", [2.0], "replay_mode_weights must map modes of"),
+        ("replay_mode_weights", {"insert": 0}, "replay_mode_weights must be finite numbers > 0"),
+        ("replay_mode_weights", {"insert": float("nan")}, "replay_mode_weights must be finite numbers > 0"),
         ("lr_decay_frames", -1, "lr_decay_frames must be >= 0"),
         ("lr_decay_frames", 20_000, r"must not exceed lr_cut_frames \(18432\)"),
     ):

@@ -1,4 +1,4 @@
-"""The replay store: exact round trip, FIFO eviction, instruction images once per episode, uniform draws."""
+"""The replay store: exact round trip, FIFO eviction, instruction images once per episode, weighted draws."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from common.rollout.policy import ExpertPolicy
 from common.train.replay import ReplayStore
 from common.train.transitions import transition_from_step
 from common.wire.images import decompress_image
+from common.wire.labels import Mode
 from common.wire.messages import SampleBatch, Transition
 from tests.fakes import FakeRenderer
 
@@ -102,6 +103,52 @@ def test_sampling_is_uniform(episodes: list[list[Step]]) -> None:
     counts = Counter(t.index for t in store.sample(8000, np.random.default_rng(2)).transitions)
     assert set(counts) == {s.index for s in steps}
     assert max(counts.values()) / min(counts.values()) < 1.25
+
+
+def test_mode_weights_draw_each_mode_in_proportion(episodes: list[list[Step]]) -> None:
+    steps = [s for steps in episodes for s in steps]
+    store = ReplayStore(len(steps), {Mode.INSERT: 4.0, Mode.ASSEMBLE: 2.0, Mode.PUSH: 1.0})
+    assert store.mode_weights == {Mode.INSERT: 4.0, Mode.ASSEMBLE: 2.0}  # a weight of 1 is no weight
+    _fill(store, steps)
+    held = Counter(transition_from_step(s)[0].mode for s in steps)
+    weight = {Mode.INSERT: 4.0, Mode.ASSEMBLE: 2.0}
+    total = sum(n * weight.get(mode, 1.0) for mode, n in held.items())
+    drawn = Counter(t.mode for t in store.sample(40_000, np.random.default_rng(4)).transitions)
+    assert set(drawn) == set(held)  # every mode is still drawn
+    for mode, n in held.items():
+        expected = 40_000 * n * weight.get(mode, 1.0) / total
+        assert abs(drawn[mode] - expected) < 5 * expected**0.5 + 1, (Mode(mode).name, drawn[mode], expected)
+
+
+def test_mode_weights_follow_eviction_and_the_saved_state(episodes: list[list[Step]]) -> None:
+    first, second = episodes[0], episodes[1]
+    store = ReplayStore(len(second), {Mode.INSERT: 50.0})
+    _fill(store, first)
+    _fill(store, second)  # the first episode's slots, and their weights, are overwritten
+    batch = store.sample(500, np.random.default_rng(6))
+    assert {t.episode_id for t in batch.transitions} == {1}
+    inserts = sum(transition_from_step(s)[0].mode == Mode.INSERT for s in second)
+    share = sum(t.mode == Mode.INSERT for t in batch.transitions) / 500
+    assert share > 50 * inserts / (50 * inserts + len(second) - inserts) - 0.1
+    again = ReplayStore.from_state(store.state(), store.mode_weights)
+    a, b = (s.sample(64, np.random.default_rng(7)).transitions for s in (store, again))
+    assert [(t.episode_id, t.index) for t in a] == [(t.episode_id, t.index) for t in b]
+
+
+def test_uniform_weights_keep_the_uniform_draws(episodes: list[list[Step]]) -> None:
+    # All-ones weights are the uniform sampler itself: a run's samples do not depend on how it said so.
+    store, ones = ReplayStore(30), ReplayStore(30, {Mode.INSERT: 1.0})
+    for s in (store, ones):
+        for steps in episodes:
+            _fill(s, steps)
+    a, b = (s.sample(64, np.random.default_rng(8)).transitions for s in (store, ones))
+    assert [(t.episode_id, t.index) for t in a] == [(t.episode_id, t.index) for t in b]
+
+
+@pytest.mark.parametrize("weight", [0.0, -1.0, float("inf"), float("nan")])
+def test_bad_mode_weights_are_refused(weight: float) -> None:
+    with pytest.raises(ValueError, match="mode weights"):
+        ReplayStore(4, {Mode.INSERT: weight})
 
 
 def test_bad_input_is_refused_and_nothing_is_stored(episodes: list[list[Step]]) -> None:
