@@ -4,6 +4,7 @@
 small and paper presets instead: the learner's step as `LearnerCore.step` runs it there (bfloat16
 autocast, the paper's fused AdamW, gradient clipping, cursor dropout), batch 64, and ms per action at
 batch 1 and 32. `--compile` compiles the training forward with torch.compile (docs/gpu.md).
+`--quick` (the test's smoke run) measures the CPU figures of the tiny and paper presets only.
 """
 
 from __future__ import annotations
@@ -278,7 +279,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     record("release_decoder_rows_b64", release_rows, "rows", "of the batch of 64 the release decoder runs on")
     every = train_samples_per_s(preset("tiny"), 64, 2 if quick else 5, assemble_only=True)
     record("tiny_train_samples_per_s_all_rows", every, "samples/s", "batch 64, both decoders on every row")
-    for name in ("tiny", "small"):
+    for name in ("tiny",) if quick else ("tiny", "small"):
         config = preset(name)
         for rows, suffix in ((16, "_b16"), (64, "")):
             repeats = (2 if name == "tiny" else 1) if quick else (5 if name == "tiny" else 3)

@@ -220,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         if not torch.cuda.is_available():
             print("error: --learner cuda: no CUDA device here", file=sys.stderr)
             raise SystemExit(2)
-    warmup, window, windows = (2.0, 6.0, 1) if args.quick else (15.0, 20.0, 3)
+    warmup, window, windows = (1.0, 4.0, 1) if args.quick else (15.0, 20.0, 3)
     print(
         f"instructionet up, rc2-cpu (tiny policy, 8 envs per actor), alpha 0.75, limiter off, "
         f"learner {args.learner}, {os.cpu_count()} cores; median of {windows} window(s) of {window:g} s"
@@ -230,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         for n in args.actors:
             runs[n] = measure(n, args.learner, Path(tmp), warmup, window, windows)
             _print_run(n, runs[n])
-    alone = actor_alone(5.0 if args.quick else 20.0)
+    alone = actor_alone(3.0 if args.quick else 20.0)
     print(f"1 actor core alone in this process: {alone:.1f} env steps/s")
     print(f"paper's rig: about {PAPER_RIG_ENV_STEPS_PER_S:g} env steps/s (32 envs, one GPU)")
     base_n = args.actors[0]

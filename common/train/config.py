@@ -217,6 +217,9 @@ def _paper(dataset: str, frames: int, steps: int, samples: int, replay: int, cut
 
 # lr 1e-3, cut to 1e-4 at 18,432 frames (about 85% of what an hour reaches on a 2-core CPU): against
 # 3e-4 constant, rc2-cpu's hour went from F1a 0.373 to 0.478 (docs/train.md, "A higher learning rate").
+# The replay draws INSERT rows (colour) twice, ASSEMBLE rows (the release) three times and ROTATE rows
+# twice as often as the rest: rc2-cpu's hour went from 0.478 to 0.605, colour from 0.87 to 0.95
+# (docs/train.md, "Replay sampling by mode").
 _CPU = TrainConfig(
     policy="tiny",
     envs=8,
@@ -226,6 +229,7 @@ _CPU = TrainConfig(
     lr=1e-3,
     lr_cut_frames=18_432,
     lr_after_cut=1e-4,
+    replay_mode_weights={"insert": 2.0, "assemble": 3.0, "rotate": 2.0},
 )
 
 PRESETS: dict[str, TrainConfig] = {

@@ -207,7 +207,8 @@ def test_loss_weights_name_the_heads_that_differ_from_one() -> None:
 
 
 def test_replay_mode_weights_reach_the_trainers_replay(tmp_path: Path) -> None:
-    assert train_preset("rc2-cpu").replay_weights == {}
+    assert train_preset("rc2").replay_weights == {}  # the paper's uniform replay
+    assert train_preset("rc2-cpu").replay_weights == {Mode.INSERT: 2.0, Mode.ASSEMBLE: 3.0, Mode.ROTATE: 2.0}
     config = train_preset(
         "rc2-cpu",
         envs=2,

@@ -5,14 +5,13 @@ from __future__ import annotations
 import io
 import math
 import socket
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
 from cli import build_parser
 from common.errors import InstructioNetError
-from common.train.config import PRESETS, TrainConfigError, train_preset
+from common.train.config import TrainConfigError, train_preset
 from common.wire.signing import make_keys
 from services.actor.config import ActorConfig
 from services.config import to_argv
@@ -68,14 +67,14 @@ def test_a_zero_rate_turns_the_limiter_off_and_extra_fields_reach_their_service(
     assert parser.parse_args(to_argv(processes[-1].config)).mixture == "episode"
 
 
-def test_the_presets_replay_mode_weights_reach_the_replay(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    weighted = replace(train_preset("rc2-cpu"), replay_mode_weights={"insert": 2.0})
-    monkeypatch.setitem(PRESETS, "rc2-cpu", weighted)
+def test_the_presets_replay_mode_weights_reach_the_replay(tmp_path: Path) -> None:
+    weights = train_preset("rc2-cpu").replay_mode_weights
+    assert weights  # the CPU presets sample by mode
     (replay,) = [p.config for p in plan(UpConfig(out=tmp_path)) if p.name == "replay"]
-    assert isinstance(replay, ReplayConfig) and replay.mode_weights == {"insert": 2.0}
-    assert build_parser().parse_args(to_argv(replay)).mode_weights == {"insert": 2.0}
+    assert isinstance(replay, ReplayConfig) and replay.mode_weights == weights
+    assert build_parser().parse_args(to_argv(replay)).mode_weights == weights
+    (paper,) = [p.config for p in plan(UpConfig(out=tmp_path, preset="rc2")) if p.name == "replay"]
+    assert isinstance(paper, ReplayConfig) and paper.mode_weights == {}
 
 
 def test_the_replay_tolerance_covers_the_actors_batches(tmp_path: Path) -> None:
