@@ -3,13 +3,26 @@
 from __future__ import annotations
 
 import json
+import os
+import textwrap
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")  # files only: no display here, and none wanted in a training process
 
 import matplotlib.pyplot as plt  # noqa: E402
+
+
+def machine(device: Any) -> str:
+    """The machine a run trains on, for a figure's title: the CPU's cores and torch threads, or the GPU."""
+    import torch
+
+    where = f"{os.cpu_count()} CPU cores, {torch.get_num_threads()} torch thread(s)"
+    if getattr(device, "type", device) == "cuda":
+        where = f"{torch.cuda.get_device_name(device)}, {where}"
+    return where
 
 
 def plot_curve(log: str | Path, out: str | Path, title: str = "") -> None:
@@ -54,9 +67,11 @@ def plot_curve(log: str | Path, out: str | Path, title: str = "") -> None:
     bottom.legend(fontsize=7)
     last = records[-1]
     seconds = last["wall_seconds"] if "wall_seconds" in last else sum(r["epoch_seconds"] for r in records)
-    fig.suptitle(
-        f"{title}\n{last['frames']} frames, {last['samples']} samples, {seconds / 60:.1f} min", fontsize=9
-    )
+    lines = [
+        *textwrap.wrap(title, 110),
+        f"{last['frames']} frames, {last['samples']} samples, {seconds / 60:.1f} min",
+    ]
+    fig.suptitle("\n".join(lines), fontsize=9)
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)

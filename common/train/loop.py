@@ -168,14 +168,20 @@ class Trainer:
                 bar.set_postfix(loss=f"{record['loss']:.3f}", version=record["policy_version"])
         finally:
             bar.close()
-        from common.train.curve import plot_curve
+        from common.train.curve import plot_curve  # matplotlib only once a run ends
 
         plot_curve(self.out / "log.jsonl", self.out / "curve.png", title=self.describe())
 
     def describe(self) -> str:
-        """One line naming the run, for plots and logs."""
+        """One line naming the run and the machine it ran on, for plots and logs."""
+        from common.train.curve import machine
+
         c = self.config
-        return f"{c.dataset}, policy {c.policy}, alpha {c.alpha}, {c.envs} envs, seed {c.seed}"
+        preset = f"preset {self.core.preset}, " if self.core.preset else ""
+        return (
+            f"{preset}{c.dataset}, policy {c.policy}, alpha {c.alpha}, {c.envs} envs, seed {c.seed}; "
+            f"{machine(self.core.device)}"
+        )
 
     # -- checkpoints -----------------------------------------------------------------------------
 
