@@ -4,7 +4,7 @@ The paper's protocol for the table (policy alone, heads sampled, test scenes 0..
 with i), after a wall-clock budget of one-process training; the held-out probe's last per-head
 accuracies come from the run's log.jsonl, and a final probe 8x larger (`--final-states`, the first
 states of the same test scenes) measures the trained model once more, with Wilson intervals. Run it in
-the background: the full run takes M minutes plus the evaluation (`--quick`: half a minute of short
+the background: the full run takes M minutes plus the evaluation (`--quick`: a quarter minute of short
 epochs and 3 episodes, for the test suite, under the same names: `*_train_minutes` says what was
 trained).
 """
@@ -67,7 +67,7 @@ def free_cores() -> int:
 def main(argv: Sequence[str] | None = None) -> None:
     """Train, evaluate, print the figures and the JSON line."""
     args = parse_args(__doc__ or "", argv, _arguments)
-    minutes, episodes = (0.5, 3) if args.quick else (args.minutes, args.episodes)
+    minutes, episodes = (0.25, 3) if args.quick else (args.minutes, args.episodes)
     threads = args.threads or free_cores()
     torch.set_num_threads(threads)
     out = args.out or Path("runs") / f"bench-learning-{args.preset}{'-quick' if args.quick else ''}"

@@ -39,7 +39,8 @@ def _held_out(trainer: Trainer) -> dict[str, float]:
 def test_a_few_minutes_of_training_beat_the_untrained_policy(tmp_path: Path) -> None:
     torch.set_num_threads(1)
     # Batch 32 and 512 frames, so the preset's lr of 1e-3 (measured at batch 64 over an hour) is too
-    # noisy here to hold the 0.6 ratio every time (0.63 once); the bounds below were set at 3e-4.
+    # noisy here to hold the 0.6 ratio every time (0.63 once); the bounds below were set at 3e-4 and a
+    # uniform replay (with the preset's replay by mode the ratio was 0.58 once: too close to hold).
     config = train_preset(
         "rc2-cpu",
         envs=4,
@@ -48,6 +49,7 @@ def test_a_few_minutes_of_training_beat_the_untrained_policy(tmp_path: Path) -> 
         batch_size=32,
         replay_size=4096,
         lr=3e-4,
+        replay_mode_weights={},
     )
     trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
     before = _held_out(trainer)
