@@ -48,9 +48,11 @@ def test_acked_batches_survive_a_replay_restart(tmp_path: Path) -> None:
         assert router.stdout is not None and "listening" in router.stdout.readline()
         replay_args = ["replay", "--connect", endpoint, "--run", RUN, "--dir", str(tmp_path / "replay")]
         port = free_port()
-        replay = command(*replay_args, "--status-every", "0.5", "--metrics-port", str(port))
+        replay = command(
+            *replay_args, "--status-every", "0.5", "--metrics-port", str(port), "--mode-weights", "insert=2"
+        )
         processes.append(replay)
-        first_line(replay, re.escape("0 transitions restored"))
+        first_line(replay, re.escape("sampling by mode weight (insert=2), 0 transitions restored"))
         actor = ZenohBus(connect=[endpoint])
         acks: list[Ack] = []
         got = threading.Event()
