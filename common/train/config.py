@@ -7,7 +7,7 @@ from typing import Any
 
 from common.errors import InstructioNetError
 from common.policy.config import HEADS, LOSS_BALANCES
-from common.wire.labels import Mode, by_mode
+from common.wire.labels import by_mode
 
 
 class TrainConfigError(InstructioNetError, ValueError):
@@ -135,11 +135,14 @@ class TrainConfig:
                 f"got {self.head_weights!r}"
             )
         _check_weights("head_weights", self.head_weights)
-        modes = sorted(mode.name.lower() for mode in Mode)
-        if not isinstance(self.replay_mode_weights, dict) or not set(self.replay_mode_weights) <= set(modes):
+        try:  # by_mode checks the names, as the replay service reads them
+            if not isinstance(self.replay_mode_weights, dict):
+                raise ValueError(f"not a mapping: {self.replay_mode_weights!r}")
+            by_mode(self.replay_mode_weights)
+        except ValueError as exc:
             raise TrainConfigError(
-                f"replay_mode_weights must map modes of {modes} to weights, got {self.replay_mode_weights!r}"
-            )
+                f"replay_mode_weights must map modes of the action space to weights: {exc}"
+            ) from None
         _check_weights("replay_mode_weights", self.replay_mode_weights)
         cursor_loss = str(self.policy_overrides.get("cursor_loss", "summed"))
         if self.cursor_dropout and cursor_loss != "summed":

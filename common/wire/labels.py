@@ -33,7 +33,11 @@ def by_mode(named: Mapping[str, float]) -> dict[int, float]:
     Raises:
         ValueError: a name that is not a mode's.
     """
-    unknown = sorted(name for name in named if name.upper() not in Mode.__members__ or name != name.lower())
+    unknown = sorted(
+        repr(name)
+        for name in named
+        if not isinstance(name, str) or name.upper() not in Mode.__members__ or name != name.lower()
+    )
     if unknown:
         raise ValueError(f"not modes: {unknown}; modes: {', '.join(m.name.lower() for m in Mode)}")
     return {int(Mode[name.upper()]): float(value) for name, value in named.items()}
