@@ -43,13 +43,18 @@ def _until(
         time.sleep(0.005)
 
 
+def _acks_arrived(actor: ActorService, count: int) -> bool:
+    """The replay counts acks it sent; they reach the actor's queue on the bus's own thread, later."""
+    return actor.core.outbox.acked + actor._acks.qsize() == count
+
+
 def test_every_batch_reaches_the_replay_exactly_once(tmp_path: Path) -> None:
     network = InProcessNetwork()
     replay = ReplayService(InProcessBus(network), RUN, ReplayCore(tmp_path, 10_000))
     actor = ActorService(InProcessBus(network), RUN, _core(), weights_timeout=0.1)
     for _ in range(20):  # 40 steps: 10 batches
         actor.step()
-    _until(lambda: replay.acked == 10)
+    _until(lambda: replay.acked == 10 and _acks_arrived(actor, 10))
     actor.step()
     assert len(actor.core.outbox) == 0 and actor.core.outbox.acked == 10
     assert len(replay.core.store) == 40 and replay.core.store.inserted == 40
@@ -151,7 +156,7 @@ def test_actors_of_a_sharded_run_send_to_the_shard_their_run_id_hashes_to(tmp_pa
     for _ in range(4):  # 8 steps each: 2 batches each
         for actor in actors:
             actor.step()
-    _until(lambda: [s.acked for s in shards] == [2, 2])
+    _until(lambda: [s.acked for s in shards] == [2, 2] and all(_acks_arrived(a, 2) for a in actors))
     assert ("actor-d", 1) in shards[1].core.seen and ("actor-d", 0) not in shards[0].core.seen
     assert ("actor-a", 1) in shards[0].core.seen and ("actor-a", 0) not in shards[1].core.seen
     for actor in actors:
