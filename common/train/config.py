@@ -135,14 +135,13 @@ class TrainConfig:
                 f"got {self.head_weights!r}"
             )
         _check_weights("head_weights", self.head_weights)
+        mode_weights = "replay_mode_weights must map modes of the action space to weights"
+        if not isinstance(self.replay_mode_weights, dict):
+            raise TrainConfigError(f"{mode_weights}: not a mapping: {self.replay_mode_weights!r}")
         try:  # by_mode checks the names, as the replay service reads them
-            if not isinstance(self.replay_mode_weights, dict):
-                raise ValueError(f"not a mapping: {self.replay_mode_weights!r}")
             by_mode(self.replay_mode_weights)
         except ValueError as exc:
-            raise TrainConfigError(
-                f"replay_mode_weights must map modes of the action space to weights: {exc}"
-            ) from None
+            raise TrainConfigError(f"{mode_weights}: {exc}") from None
         _check_weights("replay_mode_weights", self.replay_mode_weights)
         cursor_loss = str(self.policy_overrides.get("cursor_loss", "summed"))
         if self.cursor_dropout and cursor_loss != "summed":
