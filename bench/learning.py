@@ -102,6 +102,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"{prefix}_truncated": float(row["truncated"]),
         "threads": float(threads),
     }
+    if trainer.core.lr_cut_frames is not None:  # where the cut fell (placed in time under a budget)
+        figures[f"{prefix}_lr_cut_frames"] = float(trainer.core.lr_cut_frames)
     for name, (low, high) in intervals(results).items():
         figures[f"{prefix}_{name}_low"], figures[f"{prefix}_{name}_high"] = low, high
     for head in HEADS:
@@ -123,6 +125,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"{prefix}_final_heldout_states": "states",
     }
     units |= {name: "states" for name in figures if name.endswith("_rows")}
+    units |= {name: "env steps" for name in figures if name.endswith("_lr_cut_frames")}
     for name, value in figures.items():
         print(f"  {name}: {value}")
     report("learning", figures, units)

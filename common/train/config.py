@@ -36,6 +36,10 @@ class TrainConfig:
         lr_decay_frames: the cut is reached linearly over this many frames before `lr_cut_frames`
             (0: a step, the paper's); a decay in place of a step keeps the high rate's progress while
             the rate falls, where a step trades it for one drop in noise.
+        lr_cut_budget_fraction: in a run with a wall-clock budget (`--minutes`), the cut falls at the
+            first epoch that starts past this fraction of it, in place of `lr_cut_frames` (None: the
+            cut is placed in frames only). Frames per hour swing with the machine; a share of the
+            hour does not, so a slow hour still gets its low-rate epochs.
         env: BreakAndMakeEnv options (camera_motion, selective_modification, max_steps, ...).
         seed: seeds the pool, the sampling and the model's initialisation.
         eval_episodes: held-out test episodes `instructionet eval` runs by default.
@@ -77,6 +81,7 @@ class TrainConfig:
     lr_cut_frames: int | None = None
     lr_after_cut: float = 1e-5
     lr_decay_frames: int = 0
+    lr_cut_budget_fraction: float | None = None
     env: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     eval_episodes: int = 100
@@ -114,6 +119,15 @@ class TrainConfig:
                 f"lr_decay_frames ({self.lr_decay_frames}) must not exceed "
                 f"lr_cut_frames ({self.lr_cut_frames})"
             )
+        fraction = self.lr_cut_budget_fraction
+        if fraction is not None:
+            if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
+                raise TrainConfigError(f"lr_cut_budget_fraction must be in (0, 1] or None, got {fraction!r}")
+            if self.lr_decay_frames:
+                raise TrainConfigError(
+                    "lr_decay_frames ramps to a cut placed in frames; lr_cut_budget_fraction places it in "
+                    "time (set lr_cut_budget_fraction=null to ramp)"
+                )
         if self.seed < 0:
             raise TrainConfigError(f"seed must be >= 0, got {self.seed}")
         if self.expert_warmup_frames < 0:
@@ -219,6 +233,8 @@ def _paper(dataset: str, frames: int, steps: int, samples: int, replay: int, cut
 
 # lr 1e-3, cut to 1e-4 at 18,432 frames (about 85% of what an hour reaches on a 2-core CPU): against
 # 3e-4 constant, rc2-cpu's hour went from F1a 0.373 to 0.478 (docs/train.md, "A higher learning rate").
+# Under a budget the cut falls at 75% of it, where 18,432 frames fell in the two hours that reached
+# F1a 0.55-0.60; a slow hour never reached those frames (docs/train.md, "The cut placed in time").
 # The replay draws INSERT rows (colour) twice, ASSEMBLE rows (the release) three times and ROTATE rows
 # twice as often as the rest: rc2-cpu's hour went from 0.478 to 0.605, colour from 0.87 to 0.95
 # (docs/train.md, "Replay sampling by mode").
@@ -231,6 +247,7 @@ _CPU = TrainConfig(
     lr=1e-3,
     lr_cut_frames=18_432,
     lr_after_cut=1e-4,
+    lr_cut_budget_fraction=0.75,
     replay_mode_weights={"insert": 2.0, "assemble": 3.0, "rotate": 2.0},
 )
 

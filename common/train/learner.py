@@ -178,6 +178,10 @@ class LearnerCore:
         self.samples = 0
         self.skipped_rows = 0
         """Sample rows that could not be trained on and were skipped (this process)."""
+        self.lr_cut_frames = config.lr_cut_frames
+        """The frame the lr cut falls at (None: none yet): the config's, or where `place_cut` put it."""
+        self.placed_cut: int | None = None
+        """The frame `place_cut` placed the cut at, or None (kept in the checkpoint)."""
         self.policy_version = 0
         """The newest version published (or, before this process's first publication, to publish)."""
         self.restored: dict[str, Any] | None = None
@@ -199,13 +203,25 @@ class LearnerCore:
 
     # -- training --------------------------------------------------------------------------------
 
+    def place_cut(self, frames: int | None) -> None:
+        """Move the lr cut to `frames` env steps (None: hold it until placed), for a cut placed in time.
+
+        A cut placed at a frame is kept in the checkpoint, so a resumed run keeps its schedule.
+        """
+        self.lr_cut_frames = self.placed_cut = frames
+
+    @property
+    def cut_placed(self) -> bool:
+        """Whether `place_cut` placed the cut at a frame."""
+        return self.placed_cut is not None
+
     def lr_at(self, frames: int) -> float:
-        """The paper's schedule: constant, cut once at `lr_cut_frames` env steps.
+        """The paper's schedule: constant, cut once at `lr_cut_frames` env steps (`place_cut` moves it).
 
         With `lr_decay_frames`, the cut is a linear ramp over that many frames before it.
         """
         config = self.config
-        cut = config.lr_cut_frames
+        cut = self.lr_cut_frames
         if cut is None:
             return config.lr
         if frames >= cut:
@@ -324,6 +340,7 @@ class LearnerCore:
                 "train_steps": self.train_steps,
                 "samples": self.samples,
                 "policy_version": self.policy_version,
+                **({} if self.placed_cut is None else {"lr_cut_placed": self.placed_cut}),
             },
             rng=torch.get_rng_state(),
         )
@@ -353,6 +370,8 @@ class LearnerCore:
         self.train_steps = int(body.counters["train_steps"])
         self.samples = int(body.counters["samples"])
         self.policy_version = int(body.counters["policy_version"])
+        if "lr_cut_placed" in body.counters:
+            self.place_cut(int(body.counters["lr_cut_placed"]))
         torch.set_rng_state(body.rng)
         state = found.state or {}
         self.restored = {"counters": dict(body.counters), "state": state.get("state", {})}

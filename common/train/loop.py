@@ -156,12 +156,23 @@ class Trainer:
         return record
 
     def run(self, *, frames: int | None = None, minutes: float | None = None, progress: bool = True) -> None:
-        """Epochs until `frames` env steps (default: the config's total) or `minutes` of wall time."""
+        """Epochs until `frames` env steps (default: the config's total) or `minutes` of wall time.
+
+        With `minutes` and the config's `lr_cut_budget_fraction`, the lr cut falls at the first epoch
+        that starts past that share of the budget (unless a resumed run had placed it already).
+        """
         target = self.config.total_frames if frames is None else frames
-        deadline = None if minutes is None else time.monotonic() + 60 * minutes
+        start = time.monotonic()
+        deadline = None if minutes is None else start + 60 * minutes
+        fraction = self.config.lr_cut_budget_fraction
+        cut_time = None if minutes is None or fraction is None else start + 60 * minutes * fraction
+        if cut_time is not None and not self.core.cut_placed:
+            self.core.place_cut(None)  # the frames' cut gives way to the budget's
         bar = tqdm(total=target, initial=min(self._own["frames"], target), unit="frame", disable=not progress)
         try:
             while self._own["frames"] < target and (deadline is None or time.monotonic() < deadline):
+                if cut_time is not None and not self.core.cut_placed and time.monotonic() >= cut_time:
+                    self.core.place_cut(self._own["frames"])
                 record = self.epoch()
                 self.save()
                 bar.update(min(record["frames"], target) - bar.n)

@@ -159,12 +159,26 @@ def test_a_poisoned_row_is_skipped_and_the_rest_trained_on(tmp_path: Path, sampl
 def test_the_learning_rate_is_cut_by_a_step_or_a_linear_decay(tmp_path: Path) -> None:
     step = LearnerCore(train_preset("rc2-cpu", lr_cut_frames=1000), tmp_path / "step", device="cpu")
     assert [step.lr_at(f) for f in (0, 999, 1000, 10**6)] == [1e-3, 1e-3, 1e-4, 1e-4]
-    config = train_preset("rc2-cpu", lr_cut_frames=1000, lr_decay_frames=400)
+    config = train_preset("rc2-cpu", lr_cut_frames=1000, lr_decay_frames=400, lr_cut_budget_fraction=None)
     decay = LearnerCore(config, tmp_path / "decay", device="cpu")
     assert [decay.lr_at(f) for f in (0, 600, 1000, 10**6)] == pytest.approx([1e-3, 1e-3, 1e-4, 1e-4])
     assert decay.lr_at(800) == pytest.approx(5.5e-4)  # halfway down the ramp
     never = LearnerCore(train_preset("rc2-cpu", lr_cut_frames=None), tmp_path / "never", device="cpu")
     assert never.lr_at(10**9) == 1e-3
+
+
+def test_a_placed_cut_moves_the_schedule_and_survives_a_restart(tmp_path: Path, sample: Sampler) -> None:
+    core = LearnerCore(train_preset("rc2-cpu"), tmp_path, device="cpu")
+    core.place_cut(None)  # held: no cut until placed
+    assert core.lr_at(10**6) == 1e-3 and not core.cut_placed
+    core.place_cut(500)
+    assert (core.lr_at(499), core.lr_at(500)) == (1e-3, 1e-4)
+    core.step(sample(2))
+    core.save()
+    restarted = LearnerCore(train_preset("rc2-cpu"), tmp_path, device="cpu")
+    assert restarted.cut_placed and restarted.lr_cut_frames == 500
+    fresh = LearnerCore(train_preset("rc2-cpu"), tmp_path / "fresh", device="cpu")
+    assert not fresh.cut_placed and fresh.lr_cut_frames == 18_432  # the config's
 
 
 def test_bad_settings_are_named() -> None:

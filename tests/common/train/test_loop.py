@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
 
-from common.train import checkpoint
+from common.train import checkpoint, loop
 from common.train.config import TrainConfig, TrainConfigError, train_preset
 from common.train.loop import Trainer
 from common.train.model import load_policy
@@ -228,6 +230,37 @@ def test_replay_mode_weights_reach_the_trainers_replay(tmp_path: Path) -> None:
     resumed.close()
 
 
+def test_a_budget_places_the_lr_cut_in_time_and_a_resumed_run_keeps_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    clock = [0.0]  # each epoch takes a minute of this clock
+    fake = SimpleNamespace(monotonic=lambda: clock[0], perf_counter=time.perf_counter)
+    monkeypatch.setattr(loop, "time", fake)
+    config = _config(lr_cut_frames=32, lr_cut_budget_fraction=0.5, heldout_states=0)
+    trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
+    epoch = trainer.epoch
+
+    def timed_epoch() -> dict[str, object]:
+        record = epoch()
+        clock[0] += 60
+        return record
+
+    monkeypatch.setattr(trainer, "epoch", timed_epoch)
+    trainer.run(minutes=5, progress=False)  # epochs start at 0, 1, 2, 3 and 4 minutes; the cut at 2.5
+    trainer.close()
+    lrs = [json.loads(line)["lr"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert lrs == pytest.approx([1e-3, 1e-3, 1e-3, 1e-4, 1e-4])  # not at 32 frames, the config's
+    assert trainer.core.cut_placed and trainer.core.lr_cut_frames == 48
+    resumed = Trainer(config, tmp_path, renderer=FakeRenderer)
+    assert resumed.core.cut_placed and resumed.core.lr_at(47) == 1e-3 and resumed.core.lr_at(48) == 1e-4
+    resumed.close()
+    unbudgeted = Trainer(config, tmp_path / "frames", renderer=FakeRenderer)
+    unbudgeted.run(frames=32, progress=False)  # no budget: the cut stays at the config's frames
+    unbudgeted.close()
+    lrs = [json.loads(line)["lr"] for line in (tmp_path / "frames" / "log.jsonl").read_text().splitlines()]
+    assert lrs == pytest.approx([1e-3, 1e-4]) and not unbudgeted.core.cut_placed
+
+
 def test_protocol_settings_out_of_range_are_named() -> None:
     for field, value, message in (
         ("expert_warmup_frames", -1, "expert_warmup_frames must be >= 0"),
@@ -247,10 +280,16 @@ def test_protocol_settings_out_of_range_are_named() -> None:
         ("replay_mode_weights", {"insert": 0}, "replay_mode_weights must be finite numbers > 0"),
         ("replay_mode_weights", {"insert": float("nan")}, "replay_mode_weights must be finite numbers > 0"),
         ("lr_decay_frames", -1, "lr_decay_frames must be >= 0"),
-        ("lr_decay_frames", 20_000, r"must not exceed lr_cut_frames \(18432\)"),
+        ("lr_cut_budget_fraction", 0.0, r"lr_cut_budget_fraction must be in \(0, 1\] or None"),
+        ("lr_cut_budget_fraction", 1.5, r"lr_cut_budget_fraction must be in \(0, 1\] or None"),
+        ("lr_cut_budget_fraction", "0.5", r"lr_cut_budget_fraction must be in \(0, 1\] or None"),
+        ("lr_cut_budget_fraction", True, r"lr_cut_budget_fraction must be in \(0, 1\] or None"),
+        ("lr_decay_frames", 100, "set lr_cut_budget_fraction=null to ramp"),
     ):
         with pytest.raises(TrainConfigError, match=message):
             train_preset("rc2-cpu", **{field: value})
+    with pytest.raises(TrainConfigError, match=r"must not exceed lr_cut_frames \(18432\)"):
+        train_preset("rc2-cpu", lr_decay_frames=20_000, lr_cut_budget_fraction=None)
     with pytest.raises(TrainConfigError, match="lr_decay_frames needs lr_cut_frames"):
         train_preset("rc2", lr_decay_frames=100)
     with pytest.raises(TrainConfigError, match="summed-probability cursor loss, not 'bce'"):
