@@ -48,7 +48,10 @@ def run(config: RouterConfig, ready: threading.Event | None = None) -> None:
         )
         if ready is not None:
             ready.set()
-        stop.wait()
+        # Polled, not one wait without a timeout: a signal that the kernel hands to one of zenoh's
+        # threads does not wake a main thread blocked in a lock, and Python runs handlers only there.
+        while not stop.wait(0.5):
+            pass
     finally:
         restore_signals()
         close_within(session.close, "the router's session")  # if it hangs, `cli.run` exits without it
