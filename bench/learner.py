@@ -4,7 +4,8 @@
 small and paper presets instead: the learner's step as `LearnerCore.step` runs it there (bfloat16
 autocast, the paper's fused AdamW, gradient clipping, cursor dropout), batch 64, and ms per action at
 batch 1 and 32. `--compile` compiles the training forward with torch.compile (docs/gpu.md).
-`--quick` (the test's smoke run) measures the CPU figures of the tiny and paper presets only.
+`--quick` (the test's smoke run) measures the CPU figures of the tiny and paper presets only, the paper's
+training step at batch 4 in place of 16.
 """
 
 from __future__ import annotations
@@ -277,7 +278,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     record("click_decoder_rows_b64", click_rows, "rows", "of the batch of 64 the click decoder runs on")
     record("release_decoder_rows_b64", release_rows, "rows", "of the batch of 64 the release decoder runs on")
-    every = train_samples_per_s(preset("tiny"), 64, 2 if quick else 5, assemble_only=True)
+    every = train_samples_per_s(preset("tiny"), 64, 1 if quick else 5, assemble_only=True)
     record("tiny_train_samples_per_s_all_rows", every, "samples/s", "batch 64, both decoders on every row")
     for name in ("tiny",) if quick else ("tiny", "small"):
         config = preset(name)
@@ -292,12 +293,13 @@ def main(argv: Sequence[str] | None = None) -> None:
             repeats = (5 if rows == 1 else 2) if quick else (30 if rows == 1 else 5)
             record(f"{name}_act_ms{suffix}", act_ms(config, rows, repeats), "ms", f"per action, batch {rows}")
     paper = preset("paper")
-    # The paper preset is a GPU model; on a CPU a batch-16 step takes several seconds.
+    # The paper preset is a GPU model; on a CPU a batch-16 step takes several seconds (--quick: batch 4).
+    paper_rows = 4 if quick else 16
     record(
         "paper_train_samples_per_s_cpu",
-        train_samples_per_s(paper, 16, 1 if quick else 3, warm_up=not quick),
+        train_samples_per_s(paper, paper_rows, 1 if quick else 3, warm_up=not quick),
         "samples/s",
-        "batch 16",
+        f"batch {paper_rows}",
     )
     record("paper_act_ms", act_ms(paper, 1, 3 if quick else 10), "ms", "per action, batch 1")
     report("learner", figures, units)

@@ -120,8 +120,13 @@ def _rates(launcher: Launcher, warmup: float, window: float, windows: int) -> Ra
     )
 
 
-def measure(actors: int, learner: str, folder: Path, warmup: float, window: float, windows: int) -> Rates:
-    """One `up` with `actors` actor processes (and a learner on `learner`, or none): its rates and cores."""
+def measure(
+    actors: int, learner: str, folder: Path, warmup: float, window: float, windows: int, min_size: int = 256
+) -> Rates:
+    """One `up` with `actors` actor processes (and a learner on `learner`, or none): its rates and cores.
+
+    `min_size`: the transitions the replay holds before it serves samples (the learner starts then).
+    """
     config = UpConfig(
         preset="rc2-cpu",
         actors=actors,
@@ -131,7 +136,7 @@ def measure(actors: int, learner: str, folder: Path, warmup: float, window: floa
         metrics_base=_free_port(),  # the next few ports are almost always free too; `up` checks
         alpha=0.75,
         samples_per_insert=0,  # actors run free: this measures their throughput, not the limiter's
-        min_size=256,
+        min_size=min_size,
         eval_every=1_000_000,  # the evaluator scores version 0 once, then stays out of the way
         eval_episodes=1,
         device="cpu" if learner == "none" else learner,
@@ -228,7 +233,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     runs: dict[int, Rates] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.actors:
-            runs[n] = measure(n, args.learner, Path(tmp), warmup, window, windows)
+            # --quick: the learner starts on the first batch of 64, not after four.
+            runs[n] = measure(n, args.learner, Path(tmp), warmup, window, windows, 64 if args.quick else 256)
             _print_run(n, runs[n])
     alone = actor_alone(3.0 if args.quick else 20.0)
     print(f"1 actor core alone in this process: {alone:.1f} env steps/s")

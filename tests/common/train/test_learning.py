@@ -38,18 +38,20 @@ def _held_out(trainer: Trainer) -> dict[str, float]:
 
 def test_a_few_minutes_of_training_beat_the_untrained_policy(tmp_path: Path) -> None:
     torch.set_num_threads(1)
-    # Batch 32 and 512 frames, so the preset's lr of 1e-3 (measured at batch 64 over an hour) is too
-    # noisy here to hold the 0.6 ratio every time (0.63 once); the bounds below were set at 3e-4 and a
-    # uniform replay (with the preset's replay by mode the ratio was 0.58 once: too close to hold).
+    # Batch 32, 512 frames and 2,048 samples (a minute and a bit on one core). The preset's lr of 1e-3
+    # (measured at batch 64 over an hour) was too noisy here to hold the 0.6 ratio every time (0.63
+    # once); at 6e-4 and a uniform replay the ratio was 0.546, 0.537 and 0.511 for seeds 0-2 (3e-4 and
+    # twice the samples: 0.517). No probe: this test measures its own held-out set.
     config = train_preset(
         "rc2-cpu",
         envs=4,
         steps_per_epoch=128,
-        samples_per_epoch=1024,
+        samples_per_epoch=512,
         batch_size=32,
         replay_size=4096,
-        lr=3e-4,
+        lr=6e-4,
         replay_mode_weights={},
+        heldout_states=0,
     )
     trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
     before = _held_out(trainer)

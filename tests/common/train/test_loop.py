@@ -236,7 +236,7 @@ def test_a_budget_places_the_lr_cut_in_time_and_a_resumed_run_keeps_it(
     clock = [0.0]  # each epoch takes a minute of this clock
     fake = SimpleNamespace(monotonic=lambda: clock[0], perf_counter=time.perf_counter)
     monkeypatch.setattr(loop, "time", fake)
-    config = _config(lr_cut_frames=32, lr_cut_budget_fraction=0.5, heldout_states=0)
+    config = _config(lr_cut_frames=24, lr_cut_budget_fraction=0.5, heldout_states=0)
     trainer = Trainer(config, tmp_path, renderer=FakeRenderer)
     epoch = trainer.epoch
 
@@ -246,13 +246,13 @@ def test_a_budget_places_the_lr_cut_in_time_and_a_resumed_run_keeps_it(
         return record
 
     monkeypatch.setattr(trainer, "epoch", timed_epoch)
-    trainer.run(minutes=5, progress=False)  # epochs start at 0, 1, 2, 3 and 4 minutes; the cut at 2.5
+    trainer.run(minutes=3, progress=False)  # epochs start at 0, 1 and 2 minutes; the cut at 1.5
     trainer.close()
     lrs = [json.loads(line)["lr"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
-    assert lrs == pytest.approx([1e-3, 1e-3, 1e-3, 1e-4, 1e-4])  # not at 32 frames, the config's
-    assert trainer.core.cut_placed and trainer.core.lr_cut_frames == 48
+    assert lrs == pytest.approx([1e-3, 1e-3, 1e-4])  # the second epoch, at 32 frames, is past 24: held
+    assert trainer.core.cut_placed and trainer.core.lr_cut_frames == 32
     resumed = Trainer(config, tmp_path, renderer=FakeRenderer)
-    assert resumed.core.cut_placed and resumed.core.lr_at(47) == 1e-3 and resumed.core.lr_at(48) == 1e-4
+    assert resumed.core.cut_placed and resumed.core.lr_at(31) == 1e-3 and resumed.core.lr_at(32) == 1e-4
     resumed.close()
     unbudgeted = Trainer(config, tmp_path / "frames", renderer=FakeRenderer)
     unbudgeted.run(frames=32, progress=False)  # no budget: the cut stays at the config's frames
