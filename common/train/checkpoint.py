@@ -157,4 +157,7 @@ def _body(raw: dict[str, Any], where: Path) -> Body:
     counters = raw["counters"]
     if not isinstance(counters, dict) or not {"train_steps", "samples", "policy_version"} <= set(counters):
         raise CheckpointError(f"{where}: its counters lack train_steps, samples or policy_version")
+    bad = {k: v for k, v in counters.items() if isinstance(v, bool) or not isinstance(v, int) or v < 0}
+    if bad:
+        raise CheckpointError(f"{where}: counters must be integers >= 0, got {bad}")
     return Body(**{name: raw[name] for name in names})

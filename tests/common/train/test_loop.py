@@ -174,6 +174,19 @@ def test_a_checkpoint_of_the_old_trainer_schema_loads_and_resumes(tmp_path: Path
         assert torch.equal(value, resumed.model.state_dict()[name]), name
 
 
+def test_a_checkpoint_whose_counters_are_not_counts_is_refused_by_name(tmp_path: Path) -> None:
+    trainer = Trainer(_config(heldout_states=0), tmp_path, renderer=FakeRenderer)
+    trainer.save()
+    trainer.close()
+    saved = torch.load(tmp_path / checkpoint.WEIGHTS, weights_only=True)
+    for bad in ("500", True, -1, 2.5):
+        torch.save(
+            {**saved, "counters": {**saved["counters"], "lr_cut_placed": bad}}, tmp_path / checkpoint.WEIGHTS
+        )
+        with pytest.raises(checkpoint.CheckpointError, match="counters must be integers >= 0"):
+            checkpoint.load(tmp_path)
+
+
 def test_a_checkpoint_of_an_unknown_schema_is_refused_by_name(tmp_path: Path) -> None:
     torch.save({"format": 2, "state_token": "x", "model": {}}, tmp_path / checkpoint.WEIGHTS)
     with pytest.raises(checkpoint.CheckpointError, match=r"format 2 schema \{kind, preset, train_config"):
