@@ -208,9 +208,15 @@ class InstructioNet(nn.Module):
     # ------------------------------------------------------------------ encoder
 
     def _patches(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 3, H, W) in [0, 1] -> (B, g*g, 3*16*16) centred patch vectors, row-major."""
-        patches = F.unfold(images * 2.0 - 1.0, kernel_size=PATCH, stride=PATCH)
-        return patches.transpose(1, 2)
+        """(B, 3, H, W) in [0, 1] -> (B, g*g, 3*16*16) centred patch vectors, row-major.
+
+        Each vector is F.unfold's (channel, then row and column inside the patch), made by a view and
+        one copy: unfold's im2col took 0.27 ms a call at batch 2 against 0.09 ms, twice in every action.
+        """
+        batch, channels, height, width = images.shape
+        rows, cols = height // PATCH, width // PATCH
+        patches = images.reshape(batch, channels, rows, PATCH, cols, PATCH).permute(0, 2, 4, 1, 3, 5)
+        return patches.reshape(batch, rows * cols, channels * PATCH * PATCH) * 2.0 - 1.0
 
     def encode(self, obs: ObsTensors) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The decoder feature (B, width) and the current-image tokens (B, g*g, width) of the taps.

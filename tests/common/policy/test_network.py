@@ -95,6 +95,19 @@ def test_images_of_another_size_are_refused() -> None:
         InstructioNet(preset("tiny"))(obs, teacher([Mode.PUSH]))
 
 
+def test_patches_are_unfolds_vectors_in_row_major_order() -> None:
+    model = InstructioNet(preset("tiny"))
+    images = torch.rand(3, 3, 128, 128)
+    unfolded = torch.nn.functional.unfold(images * 2.0 - 1.0, kernel_size=16, stride=16).transpose(1, 2)
+    assert torch.equal(model._patches(images), unfolded)
+    # One bright pixel of channel 1 at (row 37, col 90): patch (2, 5) of the 8 x 8 grid, entry
+    # 256 * 1 + 16 * (37 % 16) + 90 % 16 of its vector.
+    image = torch.zeros(1, 3, 128, 128)
+    image[0, 1, 37, 90] = 1.0
+    hot = (model._patches(image)[0] > 0).nonzero().tolist()
+    assert hot == [[2 * 8 + 5, 256 + 16 * 5 + 10]]
+
+
 def test_a_smaller_image_size_gives_dense_maps_of_that_size() -> None:
     config = preset("tiny", image_size=64)
     out = InstructioNet(config)(random_obs(config, 1), teacher([Mode.ASSEMBLE], 64))
