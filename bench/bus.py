@@ -366,7 +366,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     figures["bus_overhead_fraction"] = max(
         figures["bus_overhead_fraction_1"], figures["bus_overhead_fraction_2"]
     )
-    units["bus_overhead_fraction"] = "the worse of bus_overhead_fraction_1 and _2 (target <= 0.10)"
+    units["bus_overhead_fraction"] = (
+        "the worse of bus_overhead_fraction_1 and _2 (issue 17's target <= 0.05; issue 9's was 0.10)"
+    )
     resends = sum(r.resends for results in runs.values() for r in results)
     figures["resends"] = float(resends)
     units["resends"] = "batches"
